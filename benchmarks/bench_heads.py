@@ -41,6 +41,7 @@ from vla_lie_head.heads import HEADS
 from vla_lie_head.heads import samplers as _samplers
 from vla_lie_head.normalization import DatasetStatistics, DimensionStatistics
 from vla_lie_head.policy import PolicyConfig, VLAPolicy
+from vla_lie_head.utils.config import to_dict
 
 
 def _stats() -> DatasetStatistics:
@@ -104,7 +105,7 @@ def bench_backbone(name: str, heads: list[str], head_overrides: dict[str, dict],
         "hidden_size": int(backbone.hidden_size),
         "feature_dim": int(any_policy.adapter.feature_dim),
         "head_params": {h: policies[h].head.num_parameters() for h in heads},
-        "head_configs": {h: policies[h].config.head for h in heads},
+        "head_configs": {h: to_dict(policies[h].config.head) for h in heads},
         "results": [],
     }
     for b in batch_sizes:

@@ -42,4 +42,4 @@ def test_the_libero_long_l1_recipe_uses_ofts_unclipped_output():
     from vla_lie_head.training.config import build_train_config
 
     cfg = build_train_config(Path(__file__).resolve().parents[2] / "configs" / "libero_long_l1.yaml")
-    assert cfg.policy.head["clip_output"] is False
+    assert cfg.policy.head.clip_output is False

@@ -23,7 +23,7 @@ def test_default_config_per_head(head):
     assert cfg.data.chunk_size == cfg.policy.chunk_size
     assert cfg.run_dir.name == f"{head}-seed{cfg.seed}"
     if head != "l1":
-        assert cfg.policy.head["width"] == 128  # the YAML's heads.<name> section applied
+        assert cfg.policy.head.width == 128  # the YAML's heads.<name> section applied
     # the resolved config round-trips through the YAML saved in the run directory
     assert to_dict(config_from_yaml_text(config_to_yaml(cfg))) == to_dict(cfg)
 
@@ -32,15 +32,15 @@ def test_overrides_and_seed():
     cfg = build_train_config(head="lie", overrides=["optim.lr=1e-4", "run.run_name=x", "policy.head.width=64"],
                              seed=3)
     assert cfg.optim.lr == 1e-4 and cfg.seed == 3 and cfg.data.seed == 3
-    assert cfg.policy.head["width"] == 64
+    assert cfg.policy.head.width == 64
     assert str(cfg.run_dir).endswith("x")
 
 
 def test_switching_head_drops_the_other_heads_fields(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("policy:\n  head: {name: lie, width: 64}\n")
-    assert build_train_config(path).policy.head["width"] == 64
-    assert "width" not in build_train_config(path, head="l1").policy.head
+    assert build_train_config(path).policy.head.width == 64
+    assert not hasattr(build_train_config(path, head="l1").policy.head, "width")
 
 
 @pytest.mark.parametrize(
@@ -76,6 +76,6 @@ def test_lr_schedule_warmup_and_step_decay():
 
 def test_per_head_overrides_tune_the_chosen_head_and_policy_head_wins():
     cfg = build_train_config(head="lie", overrides=["heads.lie.lambda_pos=10", "heads.euclidean.lambda_pos=3"])
-    assert cfg.policy.head["lambda_pos"] == 10
+    assert cfg.policy.head.lambda_pos == 10
     cfg = build_train_config(head="lie", overrides=["heads.lie.lambda_pos=10", "policy.head.lambda_pos=2"])
-    assert cfg.policy.head["lambda_pos"] == 2
+    assert cfg.policy.head.lambda_pos == 2

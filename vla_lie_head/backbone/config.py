@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.utils.config import from_dict, to_dict
 
 ATTN_IMPLEMENTATIONS = ("eager", "sdpa")
@@ -24,10 +25,11 @@ class BackboneConfig:
 
     name: str = "tiny"
     checkpoint_path: str | None = None  # OpenVLA checkpoint directory (needed by ``openvla-7b``)
-    num_images: int = 2  # third-person + wrist
-    proprio_dim: int = 8
-    num_action_slots: int = 56  # H x 7
-    image_size: int = 224
+    # The defaults are the contract's (vla_lie_head.contract); a policy checks them against its own shapes.
+    num_images: int = DEFAULT_SHAPES.num_images  # third-person + wrist
+    proprio_dim: int = DEFAULT_SHAPES.proprio_dim
+    num_action_slots: int = DEFAULT_SHAPES.num_slots  # chunk_size x action_dim
+    image_size: int = DEFAULT_SHAPES.image_size
     lora_rank: int = 32
     lora_alpha: int = 16
     lora_dropout: float = 0.0

@@ -37,6 +37,8 @@ from typing import Iterable
 import h5py
 import numpy as np
 
+from vla_lie_head.contract import ACTION_DIM, PROPRIO_LAYOUT
+
 log = logging.getLogger(__name__)
 
 AGENTVIEW_KEY = "obs/agentview_rgb"
@@ -44,8 +46,8 @@ WRIST_KEY = "obs/eye_in_hand_rgb"
 IMAGE_KEYS = (AGENTVIEW_KEY, WRIST_KEY)
 EE_STATES_KEY = "obs/ee_states"
 GRIPPER_STATES_KEY = "obs/gripper_states"
-ACTION_DIM, EE_DIM, GRIPPER_DIM = 7, 6, 2
-PROPRIO_DIM = EE_DIM + GRIPPER_DIM
+EE_DIM = sum(n for name, n in PROPRIO_LAYOUT if name.startswith("eef_"))  # obs/ee_states: pos + axis-angle
+GRIPPER_DIM = dict(PROPRIO_LAYOUT)["gripper_qpos"]  # obs/gripper_states
 _ACTION_TOL = 1e-6
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 RELEASED_PAIRINGS = ("refuse", "shift", "as_stored")

@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 import torch
 from torch import nn
 
-ACTION_DIM = 7  # LIBERO OSC_POSE: dx, dy, dz, drx, dry, drz, gripper
+from vla_lie_head.contract import ACTION_DIM  # noqa: F401  (re-exported: heads import it from here)
 
 Generators = torch.Generator | list[torch.Generator] | tuple[torch.Generator, ...] | None
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.heads.base import ACTION_DIM, ActionHead, Generators
 from vla_lie_head.heads.layers import MLPResNet
 from vla_lie_head.normalization import DimensionStatistics
@@ -32,7 +33,7 @@ class L1HeadConfig:
     name: str = "l1"
     hidden_dim: int | None = None  # None: the backbone width, feature_dim // 7 (OFT)
     num_blocks: int = 2
-    chunk_size: int = 8
+    chunk_size: int = DEFAULT_SHAPES.chunk_size  # a policy sets it to its own (PolicyConfig)
     clip_output: bool = True  # False: OFT's behaviour (no clipping before or after unnormalizing)
 
     def __post_init__(self) -> None:

@@ -1,7 +1,9 @@
 """The head registry: ``build_head(cfg, feature_dim, action_stats)`` is ``HEADS[cfg.name](...)``.
 
-A head config is a dict (from YAML / a policy's ``config.json``) or one of the config dataclasses;
-the ``name`` picks both the config class and the builder, so a saved config rebuilds the same head.
+A head config is one of the config dataclasses (``HeadConfig``), typed from a dict (YAML, a policy's
+``config.json``) by :func:`head_config_from_dict`; the ``name`` picks both the config class and the
+builder, so a saved config rebuilds the same head. :func:`head_config_for_policy` is how a policy
+types its head: the head's chunk size follows the policy's, or disagreeing with it is an error.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from vla_lie_head.contract import check_equal
 from vla_lie_head.heads.base import ActionHead
 from vla_lie_head.heads.l1 import L1HeadConfig, build_l1_head
 from vla_lie_head.heads.score import ScoreHeadConfig, build_score_head
@@ -21,6 +24,7 @@ HeadConfig = L1HeadConfig | ScoreHeadConfig
 SCORE_HEADS = ("euclidean", "lie", "so3xr3", "rotmat9", "rot6d")  # one class, one geometry each
 HEADS: dict[str, Callable[..., ActionHead]] = {"l1": build_l1_head, **{n: build_score_head for n in SCORE_HEADS}}
 HEAD_CONFIGS: dict[str, type] = {"l1": L1HeadConfig, **{n: ScoreHeadConfig for n in SCORE_HEADS}}
+HEAD_CONFIG_TYPES = (L1HeadConfig, ScoreHeadConfig)
 
 
 def _check_name(name: Any, where: str) -> str:
@@ -29,14 +33,32 @@ def _check_name(name: Any, where: str) -> str:
     return name
 
 
-def head_config_from_dict(d: dict[str, Any], where: str = "head") -> HeadConfig:
-    """The config dataclass named by ``d['name']``, strictly (an unknown key raises naming it)."""
+def head_config_from_dict(d: dict[str, Any] | HeadConfig, where: str = "head") -> HeadConfig:
+    """The config dataclass named by ``d['name']``, strictly (an unknown key raises naming it).
+
+    A config that is already typed is returned as it is.
+    """
+    if isinstance(d, HEAD_CONFIG_TYPES):
+        return d
     if not isinstance(d, dict):
         raise TypeError(f"{where}: a head config must be a mapping with a 'name' key, got {type(d).__name__}")
     if "name" not in d:
         raise KeyError(f"{where}: a head config needs a 'name' key, one of {sorted(HEADS)}")
     name = _check_name(d["name"], f"{where}.name")
     return from_dict(HEAD_CONFIGS[name], d, where=f"{where} ({name})")
+
+
+def head_config_for_policy(head: dict[str, Any] | HeadConfig, chunk_size: int,
+                           where: str = "policy.head") -> HeadConfig:
+    """A policy's typed head config: a mapping without ``chunk_size`` takes the policy's; any other
+    chunk size is refused here, at construction, naming both values (not at the first forward pass)."""
+    if isinstance(head, dict):
+        head = head_config_from_dict({"chunk_size": chunk_size, **head}, where)
+    elif not isinstance(head, HEAD_CONFIG_TYPES):
+        raise TypeError(f"{where}: expected a head config (a mapping with a 'name', or one of "
+                        f"{[t.__name__ for t in HEAD_CONFIG_TYPES]}), got {type(head).__name__}")
+    check_equal(where, "chunk_size", head.chunk_size, chunk_size, "policy.chunk_size")
+    return head
 
 
 def build_head(cfg: dict[str, Any] | HeadConfig, feature_dim: int, action_stats: DimensionStatistics,
@@ -48,7 +70,7 @@ def build_head(cfg: dict[str, Any] | HeadConfig, feature_dim: int, action_stats:
     """
     if isinstance(cfg, dict):
         cfg = head_config_from_dict(cfg)
-    if not isinstance(cfg, (L1HeadConfig, ScoreHeadConfig)):
+    if not isinstance(cfg, HEAD_CONFIG_TYPES):
         raise TypeError(f"build_head: cfg must be a dict or a head config dataclass, got {type(cfg).__name__}")
     name = _check_name(cfg.name, "build_head")
     if state_stats is None:

@@ -57,6 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.geometry import GEOMETRIES, ActionGeometry, build_geometry
 from vla_lie_head.heads.base import ACTION_DIM, ActionHead, Generators
 from vla_lie_head.heads.gripper import GripperClassifier, gripper_accuracy, gripper_bce, gripper_to_libero
@@ -77,7 +78,7 @@ class ScoreHeadConfig:
     geometry: str | None = None  # None: the head's name (the geometry is the only difference between heads)
     target: str = "delta"  # "delta" (LIBERO actions) | "pose" (a = (p, rotvec(R) / rot_scale, grip))
     rot_scale: float = 0.5  # radians per rotation action unit (robosuite OSC_POSE)
-    chunk_size: int = 8
+    chunk_size: int = DEFAULT_SHAPES.chunk_size  # a policy sets it to its own (PolicyConfig)
     width: int = 256
     num_layers: int = 3
     num_attention_heads: int = 4

@@ -142,7 +142,7 @@ class TrainConfig:
 
     @property
     def head_name(self) -> str:
-        return str(self.policy.head["name"])
+        return self.policy.head_name
 
     @property
     def run_dir(self) -> Path:
