@@ -6,17 +6,17 @@ loaded with ``VLAPolicy.from_pretrained`` (imported only then, so the harness do
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from vla_lie_head import policy_dir
+
 from .protocol import ACTION_DIM, OPEN_LOOP_STEPS
 
-# What a policy directory must hold (docs/architecture.md, "policy").
-POLICY_DIR_FILES = ("config.json", "model.safetensors", "dataset_statistics.json")
+POLICY_DIR_FILES = policy_dir.POLICY_FILES  # what a policy directory must hold (vla_lie_head.policy_dir)
 
 
 class ChunkPolicy(Protocol):
@@ -60,27 +60,7 @@ def check_policy_dir(path: Path) -> dict[str, Any]:
         raise FileNotFoundError(
             f"--policy {path}: not a directory and not a baseline (baselines: {sorted(BASELINES)}, or 'scripted')"
         )
-    missing = [f for f in POLICY_DIR_FILES if not (path / f).is_file()]
-    if missing:
-        raise FileNotFoundError(f"policy directory {path} is missing {missing} (a policy directory holds {list(POLICY_DIR_FILES)})")
-    try:
-        return json.loads((path / "config.json").read_text())
-    except ValueError as err:
-        raise ValueError(f"{path / 'config.json'}: not valid JSON ({err})") from None
-
-
-def _find_training_seed(meta: dict[str, Any]) -> int | None:
-    for section in (meta, meta.get("training") or {}, meta.get("train") or {}):
-        if isinstance(section, dict):
-            for k in ("training_seed", "seed"):
-                if isinstance(section.get(k), int):
-                    return section[k]
-    return None
-
-
-def _find_head(meta: dict[str, Any]) -> str | None:
-    head = (meta.get("policy") or {}).get("head") if isinstance(meta.get("policy"), dict) else None
-    return head.get("name") if isinstance(head, dict) else None
+    return policy_dir.check_policy_dir(path)
 
 
 def load_policy(
@@ -119,8 +99,8 @@ def load_policy(
         raise ValueError(f"policy directory {path}: cannot be loaded ({type(err).__name__}: {first}); "
                          "is a file truncated? export it again") from None
     if training_seed is None:
-        training_seed = _find_training_seed(meta)
+        training_seed = policy_dir.training_seed(meta)
     # finetune.py writes <run_dir>/policy/: the run directory's name (e.g. lie-seed7) is the useful id
     resolved = path.resolve()
     policy_id = name or (resolved.parent.name if resolved.name == "policy" else resolved.name)
-    return LoadedPolicy(policy, policy_id, group or _find_head(meta) or policy_id, training_seed, str(path))
+    return LoadedPolicy(policy, policy_id, group or policy_dir.head_name(meta) or policy_id, training_seed, str(path))

@@ -18,12 +18,13 @@ from typing import Sequence
 import numpy as np
 
 from vla_lie_head.normalization import DatasetStatistics, DimensionStatistics
+from vla_lie_head.policy_dir import STATS_FILE
 
 from .schema import ACTION_DIM, DemoRecord
 
 log = logging.getLogger(__name__)
 
-STATS_FILENAME = "dataset_statistics.json"
+STATS_FILENAME = STATS_FILE  # OFT's file name, the same in a policy directory
 KEY_FILENAME = "dataset_statistics.key.json"
 ACTION_MASK = np.array([True] * (ACTION_DIM - 1) + [False])   # OFT: gripper unnormalized
 

@@ -20,6 +20,7 @@ import torch
 
 from vla_lie_head.analysis.metrics import frame_covariance
 from vla_lie_head.geometry import build_geometry, se3_exp
+from vla_lie_head.policy_dir import weights_path
 from vla_lie_head.training import build_train_config, read_metrics
 from vla_lie_head.utils.config import to_dict
 
@@ -90,7 +91,7 @@ def measure_policies(plan: ExperimentPlan, progress=print) -> dict[str, dict]:
         if not job.done():
             progress(f"  {job.name}: no policy (training failed or missing), skipped")
             continue
-        stamp = (job.policy_dir / "model.safetensors").stat().st_mtime
+        stamp = weights_path(job.policy_dir).stat().st_mtime
         key = json.dumps({"quick": plan.quick, **to_dict(syn)}, sort_keys=True)  # what the numbers depend on
         if path.is_file():
             cached = json.loads(path.read_text())

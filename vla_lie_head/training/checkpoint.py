@@ -25,6 +25,8 @@ from typing import Any
 from accelerate import Accelerator
 from accelerate.utils import DistributedType
 
+from vla_lie_head.utils.atomic import swap_in_directory
+
 CHECKPOINTS = "checkpoints"
 MARKER = "checkpoint.json"
 _NAME = re.compile(r"^step_(\d{8})$")
@@ -198,14 +200,8 @@ def save_checkpoint(
                 "time": time.time(), **(extra or {})}
         (tmp / MARKER).write_text(json.dumps(meta, indent=2))
         fsync_tree(tmp)  # the files' contents reach the disk before the rename makes them a checkpoint
-        if final.exists():  # a checkpoint of this very step exists (e.g. rerun after resume): replace it
-            trash = root / f"{_TRASH_PREFIX}{final.name}"
-            shutil.rmtree(trash, ignore_errors=True)
-            final.rename(trash)
-            tmp.rename(final)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            tmp.rename(final)
+        # a checkpoint of this very step may exist (e.g. rerun after resume): it is replaced
+        swap_in_directory(tmp, final, root / f"{_TRASH_PREFIX}{final.name}")
         _fsync_dir(root)  # the rename itself
         prune_checkpoints(run_dir, keep_last)
     accelerator.wait_for_everyone()
