@@ -15,6 +15,8 @@ from typing import Any, Generator
 
 import numpy as np
 
+from vla_lie_head.processor import upright
+
 from .headless import prepare_process
 from .protocol import (
     CAMERA_KEYS,
@@ -160,7 +162,8 @@ class _StaleImage:
 
 
 def _frame(obs: dict[str, np.ndarray]) -> np.ndarray:
-    return np.concatenate([obs["agentview_image"][::-1, ::-1], obs["robot0_eye_in_hand_image"][::-1, ::-1]], axis=1)
+    """A video frame: both cameras upright, side by side."""
+    return np.concatenate([upright(obs[k]) for k in CAMERA_KEYS], axis=1)
 
 
 def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 20) -> str:

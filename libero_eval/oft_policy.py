@@ -29,9 +29,11 @@ import torch
 from vla_lie_head.backbone import BackboneConfig
 from vla_lie_head.normalization import DatasetStatistics
 from vla_lie_head.oft_format import ACTION_HEAD_PREFIX, PROPRIO_PREFIX, load_component, load_strict
+from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.policy import PolicyConfig, VLAPolicy
+from vla_lie_head.processor import PolicyProcessor
 
-from .oft_image import OFT_IMAGE_SIZE, oft_preprocess
+from .oft_image import OFT_CROP_AREA, OFT_IMAGE_SIZE, oft_preprocess
 
 OFT_UNNORM_KEY = "libero_10_no_noops"
 POLICY_PREFIX = "oft:"
@@ -74,7 +76,8 @@ def oft_backbone_config(directory: Path, dtype: str | None = None) -> BackboneCo
     spec = PrismaticSpec.from_openvla_config(json.loads((directory / "config.json").read_text()),
                                              str(directory / "config.json"))
     return BackboneConfig(name=spec.architecture, checkpoint_path=str(directory), image_size=spec.image_size,
-                          num_images=2, proprio_dim=8, num_action_slots=56, use_lora=False, dtype=dtype,
+                          num_images=DEFAULT_SHAPES.num_images, proprio_dim=DEFAULT_SHAPES.proprio_dim,
+                          num_action_slots=DEFAULT_SHAPES.num_slots, use_lora=False, dtype=dtype,
                           prefix_attention="bidirectional", slot_readout="previous")
 
 
@@ -88,21 +91,32 @@ def normalize_proprio_oft(proprio: torch.Tensor, stats) -> torch.Tensor:
     return y.clamp(-1.0, 1.0).float()
 
 
-class OFTPolicy(VLAPolicy):
-    """A :class:`VLAPolicy` whose image and proprio preprocessing are OFT's evaluation code's."""
+class OFTProcessor(PolicyProcessor):
+    """The processor's model side as OFT's evaluation code does it: its image pipeline and proprio clip."""
 
-    gripper_convention = "oft"
+    def __init__(self, center_crop: bool = True) -> None:
+        super().__init__(image_size=OFT_IMAGE_SIZE, crop_area=OFT_CROP_AREA if center_crop else 1.0)
+        self.center_crop = center_crop
 
-    def preprocess_images(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
+    @property
+    def gripper_convention(self) -> str:
+        return "oft"  # [0, 1] with 1 = open (the RLDS convention)
+
+    def model_images(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
         x = np.asarray(images, dtype=np.uint8)
         b, n = x.shape[:2]
-        out = np.stack([oft_preprocess(x[i, j], center_crop=self.config.center_crop)
-                        for i in range(b) for j in range(n)])
+        out = np.stack([oft_preprocess(x[i, j], center_crop=self.center_crop) for i in range(b) for j in range(n)])
         return torch.from_numpy(out).permute(0, 3, 1, 2).reshape(b, n, 3, OFT_IMAGE_SIZE, OFT_IMAGE_SIZE)
 
-    def encode(self, images: torch.Tensor, proprio: torch.Tensor, instructions: list[str]) -> torch.Tensor:
-        proprio_n = normalize_proprio_oft(proprio, self.stats.proprio).to(proprio.device)
-        return self.adapter(self.backbone(images, proprio_n, list(instructions)).float())
+    def normalize_proprio(self, proprio: torch.Tensor, stats) -> torch.Tensor:
+        return normalize_proprio_oft(proprio, stats)
+
+
+class OFTPolicy(VLAPolicy):
+    """A :class:`VLAPolicy` whose processor is OFT's evaluation code's (:class:`OFTProcessor`)."""
+
+    def make_processor(self, config: PolicyConfig) -> OFTProcessor:
+        return OFTProcessor(center_crop=config.center_crop)
 
 
 def load_oft_policy(directory: str | Path, device: str | torch.device = "cpu", unnorm_key: str = OFT_UNNORM_KEY,
@@ -117,8 +131,8 @@ def load_oft_policy(directory: str | Path, device: str | torch.device = "cpu", u
     if cfg.image_size != OFT_IMAGE_SIZE:
         raise ValueError(f"{files['config']}: image_sizes {cfg.image_size}; OFT's LIBERO pipeline feeds 224 px")
     backbone = load_openvla_checkpoint(directory, strict=True, cfg=cfg, device=device)
-    config = PolicyConfig(backbone=cfg, head={"name": "l1", "clip_output": False}, chunk_size=8, action_dim=7,
-                          center_crop=True, crop_area=0.9)
+    config = PolicyConfig(backbone=cfg, head={"name": "l1", "clip_output": False}, chunk_size=DEFAULT_SHAPES.chunk_size,
+                          action_dim=DEFAULT_SHAPES.action_dim, center_crop=True, crop_area=0.9)
     policy = OFTPolicy(config, stats, backbone=backbone)
     lm_dtype = backbone.lm_dtype
     head_names = {k for k in policy.head.state_dict() if k.startswith("model.")}

@@ -31,11 +31,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from vla_lie_head import processor as _processor  # a module import: processor imports data.transforms
+from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.normalization import DatasetStatistics
 
 from .schema import IMAGE_KEYS, RELEASED_PAIRINGS, DemoRecord, find_hdf5_files, scan_files
 from .statistics import load_or_compute_statistics
-from .transforms import AugmentConfig, augment_images, center_crop_resize, flip_upright, to_channels_first
+from .transforms import AugmentConfig, to_channels_first
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +49,8 @@ class LiberoDataConfig:
     """Where the demos are and how samples are made (build with ``utils.config.from_dict``)."""
 
     data_dir: str = "data/demo"
-    image_size: int = 224
-    chunk_size: int = 8
+    image_size: int = DEFAULT_SHAPES.image_size  # training sets both from the policy (TrainConfig)
+    chunk_size: int = DEFAULT_SHAPES.chunk_size
     val_fraction: float = 0.1
     split_seed: int = 0
     augment: bool = True          # training split only
@@ -135,6 +137,9 @@ class LiberoDataset(Dataset):
         self.cfg = cfg
         self.train = train
         self.augment = bool(train and cfg.augment)
+        self.processor = _processor.PolicyProcessor(
+            image_size=cfg.image_size, crop_area=cfg.augmentation.crop_area if cfg.center_crop else 1.0,
+            augmentation=cfg.augmentation if self.augment else None)
         starts = np.array([self.num_starts(r.length) for r in self.records])
         if starts.sum() == 0:
             raise ValueError(f"LiberoDataset: episode_end={cfg.episode_end!r} leaves no sample (every demo is "
@@ -198,7 +203,7 @@ class LiberoDataset(Dataset):
     def read_images(self, record: DemoRecord, t: int) -> list[torch.Tensor]:
         """The two frames at ``t`` as upright uint8 ``(3, H, W)`` tensors (native resolution)."""
         grp = self._file(record.file)["data"][record.demo]
-        return [flip_upright(to_channels_first(grp[key][t])) for key in IMAGE_KEYS]
+        return [to_channels_first(_processor.upright(grp[key][t])) for key in IMAGE_KEYS]
 
     def __getitem__(self, item) -> dict[str, Any]:
         index, seed = (item if isinstance(item, (tuple, list)) else
@@ -208,15 +213,10 @@ class LiberoDataset(Dataset):
             raise IndexError(f"LiberoDataset: index {index} out of range [0, {len(self)})")
         record = self.records[self._demo[index]]
         t = int(self._t[index])
-        S = self.cfg.image_size
         with _one_thread():
             frames = self.read_images(record, t)
-            if self.augment:
-                g = torch.Generator().manual_seed(int(seed))
-                images = torch.cat([augment_images(f[None], S, self.cfg.augmentation, g) for f in frames])
-            else:
-                area = self.cfg.augmentation.crop_area if self.cfg.center_crop else 1.0
-                images = torch.stack([center_crop_resize(f, S, area) for f in frames])
+            g = torch.Generator().manual_seed(int(seed)) if self.augment else None
+            images = self.processor.sample_images(frames, g)
         return {
             "images": images,
             "proprio": torch.from_numpy(record.proprio[t].copy()),

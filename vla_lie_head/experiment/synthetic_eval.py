@@ -1,8 +1,8 @@
 """Measure one trained policy on the held-out synthetic split: every analysis of the experiment.
 
 The held-out split is a synthetic dataset generated with another seed (new scenes, never trained on).
-Predictions use the same path as training's validation (``policy.encode`` on the dataset's
-preprocessed images, then ``head.predict``), with per-sample noise seeds so that all heads see the
+Predictions use the same path as training's validation and the evaluation (``VLAPolicy.predict_batch``
+-> ``predict_chunk`` on the dataset's processed images), with per-sample noise seeds so that all heads see the
 same samples with the same noise.
 """
 
@@ -112,12 +112,9 @@ def _batches(ds: LiberoDataset, indices: list[int], size: int):
         yield collate_batch([ds[j] for j in indices[i:i + size]])
 
 
-@torch.no_grad()
 def predict(policy: VLAPolicy, batch: dict, num_steps: int | None, seeds: list[int], trajectory: bool = False):
-    dev = policy.device
-    feats = policy.encode(batch["images"].to(dev), batch["proprio"].to(dev), batch["instruction"])
-    gens = [torch.Generator(device=dev).manual_seed(int(s)) for s in seeds]
-    return policy.head.predict(feats, num_steps=num_steps, generator=gens, return_trajectory=trajectory)
+    """The policy's one prediction path on a test batch, with these per-sample seeds."""
+    return policy.predict_batch(batch, num_steps=num_steps, seeds=seeds, return_trajectory=trajectory)
 
 
 def _latency_ms(fn, repeats: int) -> float:

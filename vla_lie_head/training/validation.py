@@ -1,8 +1,8 @@
 """Validation action error: predict chunks as at inference, score them against the demonstrations.
 
-Prediction is what ``VLAPolicy.predict_action_chunk`` does (one backbone call, then the head's sampler)
-on batches that the data pipeline already brought to the model's image size; each sample's sampler
-noise comes from its own generator seeded by the sample index, so the numbers are reproducible and do
+Prediction is the policy's one prediction path (``VLAPolicy.predict_batch`` -> ``predict_chunk``: one
+backbone call, then the head's sampler) on batches that the data pipeline's processor already brought to
+the model's image size; each sample's sampler noise comes from its own generator seeded by the sample index, so the numbers are reproducible and do
 not depend on the batch split or the number of processes. Errors are the project's one definition
 (:mod:`vla_lie_head.analysis.errors`): geodesic rotation angle and the distance of the commanded
 translations ``a[0:3]``, the same for every head, so heads are compared on equal terms.
@@ -38,23 +38,18 @@ def action_errors(pred: torch.Tensor, target: torch.Tensor, rot_scale: float = 0
     return {"rot_err_deg": rot * (180.0 / math.pi), "trans_err": trans, "gripper_acc": grip, "action_l1": l1}
 
 
-def _rot_scale(head_cfg: dict[str, Any]) -> float:
-    """The head's action -> twist rotation scale (the L1 head has none: DESIGN's default 0.5)."""
-    return float(head_cfg.get("rot_scale", 0.5))
+def _rot_scale(head_cfg: Any) -> float:
+    """The head's action -> twist rotation scale (the L1 head has none: the conventions' default 0.5)."""
+    return float(getattr(head_cfg, "rot_scale", 0.5))
 
 
 def _rng_devices() -> list[int]:
     return [torch.cuda.current_device()] if torch.cuda.is_available() else []
 
 
-@torch.no_grad()
-def predict_chunks(policy, batch: dict[str, Any], num_steps: int | None, seed: int) -> torch.Tensor:
-    """Raw chunks ``(B, H, 7)`` for a training-format batch, one noise generator per sample."""
-    dev = policy.device
-    features = policy.encode(batch["images"].to(dev), batch["proprio"].to(dev), list(batch["instruction"]))
-    idx = batch["index"].tolist()
-    gens = [torch.Generator(device=dev).manual_seed(seed + VAL_NOISE_SEED + int(i)) for i in idx]
-    return policy.head.predict(features, num_steps=num_steps, generator=gens)
+def validation_seeds(batch: dict[str, Any], seed: int) -> list[int]:
+    """One sampler seed per sample, from its dataset index: independent of the batch split and processes."""
+    return [seed + VAL_NOISE_SEED + int(i) for i in batch["index"].tolist()]
 
 
 def evaluate(
@@ -76,7 +71,7 @@ def evaluate(
         with torch.random.fork_rng(devices=_rng_devices()):
             for batch in loader:
                 with accelerator.autocast():
-                    chunk = predict_chunks(policy, batch, num_steps, seed)
+                    chunk = policy.predict_batch(batch, num_steps=num_steps, seeds=validation_seeds(batch, seed))
                 errs = action_errors(chunk.float(), batch["actions"].to(chunk.device).float(), rot_scale)
                 per_sample = torch.stack([errs[k].mean(-1) for k in sorted(errs)], -1)  # (B, 4), float64
                 per_sample = accelerator.gather_for_metrics(per_sample.float().contiguous())
