@@ -28,10 +28,14 @@ class ShapeMismatch(ValueError):
     """Two parts disagree on a shape; the message names where, the field and both values."""
 
 
-def check_equal(where: str, name: str, got: Any, expected: Any, expected_from: str = "the policy") -> None:
-    """Raise :class:`ShapeMismatch` unless ``got == expected`` (e.g. a head's chunk size vs the policy's)."""
+def check_equal(where: str, name: str, got: Any, expected: Any, source: str = "the contract") -> None:
+    """Raise :class:`ShapeMismatch` unless ``got == expected`` (e.g. a head's chunk size vs the policy's).
+
+    The message reads ``<where>: <name> is <got>, expected <expected> (<source>)``, ``source`` saying
+    whose value the expected one is.
+    """
     if got != expected:
-        raise ShapeMismatch(f"{where}: {name} is {got!r}, but {expected_from} has {expected!r}")
+        raise ShapeMismatch(f"{where}: {name} is {got!r}, expected {expected!r} ({source})")
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,7 @@ class PolicyShapes:
     def check(self, where: str, **values: Any) -> None:
         """Every given field (or ``num_slots``) must equal this contract's; the error names both values."""
         for name, got in values.items():
-            check_equal(where, name, got, getattr(self, name))
+            check_equal(where, name, got, getattr(self, name), "the policy's shapes")
 
 
 DEFAULT_SHAPES = PolicyShapes()
