@@ -11,7 +11,7 @@ from vla_lie_head.utils.lock import PathLock
 
 from .config import EvalJobConfig
 from .env import EpisodeSpec
-from .policies import LoadedPolicy, load_policy
+from .policies import LoadedPolicy, check_gripper_convention, load_policy
 from .results import EpisodeWriter, is_crash, latest_by_key, record_key
 from .runner import Job, RunnerOptions, WorkerPool
 from .suites import TaskInfo, max_steps_for, select_tasks, split_suite
@@ -114,6 +114,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
         try:
             for entry in cfg.policies:
                 lp: LoadedPolicy = load_policy(entry.path, cfg.device, entry.name, entry.group, entry.training_seed)
+                check_gripper_convention(lp.policy, cfg.gripper_convention, lp.policy_id)
                 check_tasks = getattr(lp.policy, "check_tasks", None)
                 if check_tasks is not None:  # a policy that knows only some tasks refuses the others up front
                     check_tasks([t.name for t in tasks])

@@ -20,11 +20,26 @@ POLICY_DIR_FILES = policy_dir.POLICY_FILES  # what a policy directory must hold 
 
 
 class ChunkPolicy(Protocol):
+    """The harness's seam: ``predict_action_chunk`` on upright observations (the processor's environment
+    side, ``vla_lie_head.processor``) and the gripper convention its chunks are in (``env_actions``)."""
+
+    gripper_convention: str
+
     def predict_action_chunk(self, batch: dict[str, Any]) -> np.ndarray: ...
+
+
+def check_gripper_convention(policy: Any, convention: str, policy_id: str) -> None:
+    """Refuse a run whose gripper convention is not the one the policy declares (a silent sign flip)."""
+    declared = getattr(policy, "gripper_convention", None)
+    if declared is not None and declared != convention:
+        raise ValueError(f"policy {policy_id}: outputs the gripper in the {declared!r} convention, but this run "
+                         f"uses {convention!r} (--gripper-convention {declared})")
 
 
 class RandomPolicy:
     """Uniform actions in [-1, 1]; each sample's draw comes from its own ``noise_seed``."""
+
+    gripper_convention = "libero"
 
     def predict_action_chunk(self, batch: dict[str, Any]) -> np.ndarray:
         seeds = batch.get("noise_seed") or [None] * len(batch["instruction"])
@@ -35,6 +50,8 @@ class RandomPolicy:
 
 class ZeroPolicy:
     """Holds still with the gripper open (-1)."""
+
+    gripper_convention = "libero"
 
     def predict_action_chunk(self, batch: dict[str, Any]) -> np.ndarray:
         out = np.zeros((len(batch["instruction"]), OPEN_LOOP_STEPS, ACTION_DIM), dtype=np.float32)

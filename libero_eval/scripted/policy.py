@@ -23,6 +23,7 @@ class ScriptedPolicy:
     """Closed loop: answers each request with a chunk of ``chunk_len`` actions (default 1, so every
     step is re-planned from fresh ground truth; the harness executes at most 8 open loop)."""
 
+    gripper_convention = "libero"  # the harness's seam (libero_eval.policies.ChunkPolicy): -1 open, +1 close
     needs_privileged_state = True  # the runner attaches libero_eval.privileged's state to each request
     needs_images = False  # ... and does not render the cameras for it
     MAX_EPISODES = 256  # phase machines kept (more than any number of workers)
