@@ -112,6 +112,8 @@ class VLAPolicy(nn.Module):
             backbone = build_backbone(config.backbone)
             if config.backbone.use_lora:
                 backbone = apply_lora(backbone, config.backbone)
+        check_equal("backbone", "num_action_slots", backbone.config.num_action_slots, shapes.num_slots,
+                    "the policy's chunk_size x action_dim")
         self.backbone = backbone
         self.adapter = ActionSlotAdapter(num_steps=shapes.chunk_size, slots_per_step=shapes.action_dim,
                                          hidden_size=self.backbone.hidden_size, proj_dim=config.adapter_proj_dim)

@@ -129,3 +129,20 @@ def test_the_saved_head_config_is_the_full_typed_config(tmp_path):
     assert head["name"] == "euclidean" and head["chunk_size"] == 8 and "width" in head
     torch.manual_seed(0)
     assert VLAPolicy.from_pretrained(d).config.head == ScoreHeadConfig(**head)
+
+
+def test_a_data_config_for_a_policy_follows_its_shapes_and_crop():
+    cfg = PolicyConfig(backbone=BackboneConfig(name="tiny", image_size=IMAGE, num_action_slots=28), chunk_size=4,
+                       head={"name": "l1"}, crop_area=0.8)
+    data = LiberoDataConfig.for_policy(cfg, data_dir="x", augment=False)
+    assert (data.chunk_size, data.image_size, data.center_crop, data.augmentation.crop_area) == (4, IMAGE, True, 0.8)
+    assert data.data_dir == "x" and not data.augment
+
+
+def test_a_prebuilt_backbone_with_other_slots_is_refused():
+    from vla_lie_head.backbone import build_backbone
+
+    backbone = build_backbone(BackboneConfig(name="tiny", image_size=IMAGE, num_action_slots=28))
+    cfg = PolicyConfig(backbone=BackboneConfig(name="tiny", image_size=IMAGE), head={"name": "l1"})
+    with pytest.raises(ShapeMismatch, match=r"backbone: num_action_slots is 28, expected 56"):
+        VLAPolicy(cfg, _stats(), backbone=backbone)

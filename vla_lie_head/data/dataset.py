@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import os
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -77,6 +77,13 @@ class LiberoDataConfig:
                              f"{self.released_pairing!r}")
         if isinstance(self.augmentation, dict):
             self.augmentation = AugmentConfig(**self.augmentation)
+
+    @classmethod
+    def for_policy(cls, policy: Any, **fields: Any) -> "LiberoDataConfig":
+        """A data config whose chunk length, image size and crop follow ``policy`` (a ``PolicyConfig``)."""
+        aug = fields.pop("augmentation", None) or AugmentConfig()
+        return cls(image_size=policy.image_size, chunk_size=policy.chunk_size, center_crop=policy.center_crop,
+                   augmentation=replace(aug, crop_area=policy.crop_area), **fields)
 
 
 def split_demos(records: Sequence[DemoRecord], val_fraction: float,

@@ -82,9 +82,7 @@ def expert_chunk(start: torch.Tensor, target: torch.Tensor, omega_max: float, v_
 
 def load_test_set(test_dir: str | Path, policy: VLAPolicy, max_samples: int) -> TestSet:
     records = scan_files(find_hdf5_files(test_dir))
-    cfg = LiberoDataConfig(data_dir=str(test_dir), image_size=policy.config.image_size,
-                           chunk_size=policy.config.chunk_size, val_fraction=0.0, augment=False,
-                           center_crop=policy.config.center_crop)
+    cfg = LiberoDataConfig.for_policy(policy.config, data_dir=str(test_dir), val_fraction=0.0, augment=False)
     ds = LiberoDataset(records, cfg, train=False)
     n = len(ds)
     indices = sorted({int(i) for i in np.linspace(0, n - 1, num=min(max_samples, n))})
