@@ -202,8 +202,9 @@ class VLAPolicy(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            proprio_t = torch.as_tensor(np.asarray(proprio, dtype=np.float32)) if isinstance(proprio, np.ndarray) \
-                else proprio
+            if isinstance(proprio, np.ndarray):
+                proprio = np.asarray(proprio, dtype=np.float32)
+            proprio_t = torch.as_tensor(proprio)
             features = self.encode(torch.as_tensor(images).to(dev), proprio_t.to(dev), list(instructions))
             return self.head.predict(features, num_steps=num_steps, generator=generator,
                                      return_trajectory=return_trajectory)

@@ -57,7 +57,8 @@ def eef_axis_angle(quat_xyzw: np.ndarray, rotation: str = "robosuite") -> np.nda
 
 
 def proprio_from_obs(obs: Mapping[str, np.ndarray], rotation: str = "robosuite") -> np.ndarray:
-    """float32 (8,) = eef pos (3) + eef axis-angle (3) + gripper qpos (2): the demos' ``ee_states ++ gripper_states``."""
+    """float32 (8,) = eef pos (3) + eef axis-angle (3) + gripper qpos (2), as the demos' ``ee_states ++
+    gripper_states``."""
     proprio = np.concatenate([
         np.asarray(obs["robot0_eef_pos"], dtype=np.float64),
         eef_axis_angle(obs["robot0_eef_quat"], rotation),

@@ -63,7 +63,8 @@ def test_head_config_for_policy_refuses_what_is_not_a_head_config():
 
 
 def test_backbone_slots_that_disagree_name_both_values():
-    with pytest.raises(ShapeMismatch, match=r"backbone.num_action_slots is 56, expected 28 \(chunk_size x action_dim = 4 x 7\)"):
+    message = r"backbone.num_action_slots is 56, expected 28 \(chunk_size x action_dim = 4 x 7\)"
+    with pytest.raises(ShapeMismatch, match=message):
         PolicyConfig(backbone=BackboneConfig(name="tiny"), chunk_size=4, head={"name": "l1"})
 
 
