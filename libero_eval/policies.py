@@ -16,8 +16,6 @@ from vla_lie_head import policy_dir
 
 from .protocol import ACTION_DIM, OPEN_LOOP_STEPS
 
-POLICY_DIR_FILES = policy_dir.POLICY_FILES  # what a policy directory must hold (vla_lie_head.policy_dir)
-
 
 class ChunkPolicy(Protocol):
     """The harness's seam: ``predict_action_chunk`` on upright observations (the processor's environment

@@ -19,6 +19,7 @@ import torch
 from accelerate import Accelerator
 
 from vla_lie_head.analysis.errors import rotation_error, translation_error
+from vla_lie_head.contract import ACTION_DIM
 
 VAL_NOISE_SEED = 1_000_003  # offset of the per-sample validation noise seeds
 
@@ -29,8 +30,9 @@ def action_errors(pred: torch.Tensor, target: torch.Tensor, rot_scale: float = 0
     ``pred`` and ``target`` are raw chunks ``(B, H, 7)``; the gripper agrees when both have the same sign
     (LIBERO: -1 open, +1 close). Computed in float64 so the metric itself adds no rounding.
     """
-    if pred.shape != target.shape or pred.shape[-1] != 7:
-        raise ValueError(f"action_errors: pred {tuple(pred.shape)} and target {tuple(target.shape)} must be (B, H, 7)")
+    if pred.shape != target.shape or pred.shape[-1] != ACTION_DIM:
+        raise ValueError(f"action_errors: pred {tuple(pred.shape)} and target {tuple(target.shape)} must be "
+                         f"(B, H, {ACTION_DIM})")
     p, t = pred.double(), target.double()
     rot, trans = rotation_error(p, t, rot_scale), translation_error(p, t)
     grip = (torch.sign(p[..., 6]) == torch.sign(t[..., 6])).double()
