@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from vla_lie_head.utils.config import from_dict, load_yaml
+from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
 from .protocol import GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
 from .suites import check_suite
@@ -84,8 +84,18 @@ def _entry(p: Any, i: int) -> PolicyEntry:
     raise TypeError(f"policies[{i}]: expected a path or a mapping with 'path', got {type(p).__name__}")
 
 
-def load_job_config(path: str, overrides: dict[str, Any] | None = None) -> EvalJobConfig:
-    """A YAML job file (keys as ``EvalJobConfig``), with command-line values on top."""
-    data = load_yaml(path)
-    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return from_dict(EvalJobConfig, data, str(path))
+def load_job_config(path: str | None, overrides: list[str] | dict[str, Any] | None = None) -> EvalJobConfig:
+    """A YAML job file (keys as ``EvalJobConfig``; none: the defaults) with overrides on top.
+
+    ``overrides``: ``key=value`` strings in the grammar of ``--set`` (``vla_lie_head.utils.config``),
+    or a mapping of field values (``None`` values are skipped).
+    """
+    data = load_yaml(path) if path else {}
+    if isinstance(overrides, dict):
+        data.update({k: v for k, v in overrides.items() if v is not None})
+    else:
+        apply_overrides(data, list(overrides or []), EvalJobConfig)
+    where = str(path) if path else "the evaluation job"
+    if path and overrides:
+        where += " with the overrides"
+    return from_dict(EvalJobConfig, data, where)

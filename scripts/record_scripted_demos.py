@@ -13,11 +13,8 @@ import argparse
 import json
 import logging
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from libero_eval.scripted.record import record_demos  # noqa: E402
+from libero_eval.scripted.record import record_demos
 
 
 def main(argv: list[str] | None = None) -> int:

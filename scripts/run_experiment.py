@@ -1,48 +1,10 @@
 #!/usr/bin/env python
-"""The experiment: train every head over several seeds, measure them, write results/.
+"""The experiment: every head over several seeds, measured (the ``vla-experiment`` command; ``--help``).
 
-Examples:
-  python scripts/run_experiment.py                 # the geometry study: tasks delta/keypose/chunk x 6 heads x
-                                                   # 5 training seeds, scored against the true distribution
-  python scripts/run_experiment.py --quick         # the same in about 3 minutes (what CI runs)
-  python scripts/run_experiment.py --config configs/experiment_vla.yaml
-                                                   # the tiny VLA backbone on the synthetic demo dataset
-  python scripts/run_experiment.py --config configs/experiment_libero_long.yaml --dry-run
-                                                   # the LIBERO-Long plan: 9 trainings, 9 x 500 episodes
-Reruns continue where a previous run stopped (finished trainings and measurements are kept).
+A thin wrapper; the command is ``vla_lie_head.cli.experiment``.
 """
 
-from __future__ import annotations
-
-import argparse
-import logging
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[1], epilog=__doc__.split("\n", 2)[2],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", default="configs/experiment_cpu.yaml", help="experiment YAML")
-    p.add_argument("--quick", action="store_true", help="short trainings, 2 seeds: a 3-minute check")
-    p.add_argument("--dry-run", action="store_true", help="print the jobs and outputs, check inputs, run nothing")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a field, e.g. --set study.seeds=[0,1] or --set libero.checkpoint_path=/models/openvla-7b")
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from vla_lie_head.experiment import load_experiment_config
-    from vla_lie_head.experiment.runner import run_experiment
-
-    try:
-        cfg = load_experiment_config(args.config, args.overrides)
-        run_experiment(cfg, quick=args.quick, dry_run=args.dry_run, progress=lambda m: print(m, flush=True))
-    except (FileNotFoundError, ValueError, KeyError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
-
+from vla_lie_head.cli.experiment import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

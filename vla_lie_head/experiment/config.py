@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vla_lie_head.heads.registry import HEADS as REGISTERED_HEADS
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
 MODES = ("study", "synthetic", "libero_long")
-HEADS = ("l1", "euclidean", "lie", "so3xr3")  # heads the VLA runs (synthetic / LIBERO-Long) may use
-DEFAULT_HEADS = ("l1", "euclidean", "lie")
+HEADS = tuple(REGISTERED_HEADS)  # the VLA runs (synthetic / LIBERO-Long) may use any registered head
+DEFAULT_HEADS = ("l1", "euclidean", "lie")  # the experiment's default selection (the paper's comparison)
 
 
 @dataclass
@@ -42,6 +43,7 @@ class LiberoStudyConfig:
 
     checkpoint_path: str = "/path/to/openvla-7b"
     data_dir: str = "/path/to/libero_10_no_noops"
+    # one training config per head; a head without its file is refused by ``check_inputs`` when chosen
     train_configs: dict = field(default_factory=lambda: {h: f"configs/libero_long_{h}.yaml" for h in HEADS})
     accelerate_config: str = "configs/accelerate/ddp.yaml"
     suite: str = "libero_10"
@@ -82,5 +84,5 @@ class ExperimentConfig:
 
 def load_experiment_config(path: str | Path | None, overrides: list[str] | None = None) -> ExperimentConfig:
     data = load_yaml(path) if path else {}
-    apply_overrides(data, list(overrides or []))
-    return from_dict(ExperimentConfig, data, f"{path or 'experiment'}")
+    apply_overrides(data, list(overrides or []), ExperimentConfig)
+    return from_dict(ExperimentConfig, data, str(path) if path else "the experiment defaults")

@@ -194,7 +194,7 @@ def select_head(data: dict[str, Any], head: str | None) -> dict[str, Any]:
     file_head = dict(policy.get("head") or {})
     name = head or file_head.get("name")
     if name is None:
-        raise KeyError("config: no head chosen; pass --head {l1,euclidean,lie} or set policy.head.name")
+        raise KeyError(f"config: no head chosen; pass --head {{{','.join(registered_heads())}}} or set policy.head.name")
     merged = default_head_config(str(name))
     if file_head.get("name") == name:
         _deep_update(merged, file_head)
@@ -266,9 +266,10 @@ def build_train_config(
     # `heads.<name>.*` overrides must land before the head is chosen (they tune its defaults);
     # `policy.head.*` overrides after, so that they win over both
     keys = [o.split("=", 1)[0].strip() for o in overrides]
+    sections = {"policy": _policy_config_cls(), "data": _data_config_cls()}  # typed loosely in TrainConfig
     apply_overrides(data, [o for o, k in zip(overrides, keys) if k.startswith("heads.")])
     select_head(data, head)
-    apply_overrides(data, [o for o, k in zip(overrides, keys) if not k.startswith("heads.")])
+    apply_overrides(data, [o for o, k in zip(overrides, keys) if not k.startswith("heads.")], TrainConfig, sections)
     _coerce_config_numbers(data)
     source = f"{path} with the overrides" if overrides or seed is not None else f"{path}"
     try:

@@ -6,6 +6,7 @@ Strict on purpose: an unknown key is a typo that would otherwise silently run th
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import types
 import typing
@@ -188,17 +189,98 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``a.b.c=value`` overrides (value parsed as YAML) to a nested dict, in place."""
+_KEY = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")  # a dotted field path: optim.lr, heads.lie.sigma_max
+
+
+def parse_override(item: str) -> tuple[list[str], Any, str]:
+    """``key.sub=value`` -> (the key's parts, the value parsed as YAML, the value's text).
+
+    The grammar shared by every command: the key is a dotted field path; the value is YAML
+    (``3``, ``1e-4``, ``true``, ``null``, ``[0, 1]``, ``{path: zero}``, ``'123'`` for a string).
+    """
+    if "=" not in item:
+        raise ValueError(f"override {item!r}: expected the form key.sub=value")
+    key, raw = (part.strip() for part in item.split("=", 1))
+    if not _KEY.fullmatch(key):
+        raise ValueError(f"override {item!r}: {key!r} is not a dotted field name (e.g. optim.lr)")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as err:
+        reason = str(err).splitlines()[0]
+        raise ValueError(f"override {item!r}: the value is not valid YAML ({reason})") from None
+    return key.split("."), value, raw
+
+
+def field_type(cls: Any, parts: list[str], sections: dict[str, type] | None = None) -> Any:
+    """The annotation of the field at ``parts`` inside dataclass ``cls`` (``None`` where it is not known).
+
+    ``sections`` types fields that ``cls`` annotates loosely (``{"policy": PolicyConfig}``).
+    """
+    tp: Any = cls
+    for i, name in enumerate(parts):
+        dotted = ".".join(parts[: i + 1])
+        if sections and dotted in sections:
+            tp = sections[dotted]
+            continue
+        tp = _unwrap_optional(tp)
+        if not (dataclasses.is_dataclass(tp) and isinstance(tp, type)):
+            return None
+        hints = typing.get_type_hints(tp)
+        if name not in hints:
+            return None
+        tp = hints[name]
+    return tp
+
+
+def _as_declared(value: Any, raw: str, tp: Any) -> Any:
+    """A string field keeps an unquoted number or boolean as the text typed (``run_name=2024``, ``shard=0/4``)."""
+    scalar = (bool, int, float)
+    base = _unwrap_optional(tp)
+    if base in (str, Path) and isinstance(value, scalar):
+        return raw
+    origin, args = typing.get_origin(base), typing.get_args(base)
+    if origin in (list, tuple) and args and _unwrap_optional(args[0]) in (str, Path) and isinstance(value, list):
+        if origin is list or (len(args) == 2 and args[1] is Ellipsis):
+            return [str(v).lower() if isinstance(v, bool) else str(v) if isinstance(v, scalar) else v for v in value]
+    return value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str], cls: Any = None,
+                    sections: dict[str, type] | None = None) -> dict[str, Any]:
+    """Apply ``a.b.c=value`` overrides (see :func:`parse_override`) to a nested dict, in place.
+
+    With ``cls`` (the dataclass ``data`` will build) a value is read as its field declares where YAML
+    alone would guess wrong (a string field given ``2024``); the type check itself is ``from_dict``'s,
+    so every error names the field, the value and the expected type.
+    """
     for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r}: expected the form key.sub=value")
-        key, raw = item.split("=", 1)
+        parts, value, raw = parse_override(item)
+        if cls is not None:
+            value = _as_declared(value, raw, field_type(cls, parts, sections))
         node = data
-        parts = key.strip().split(".")
         for p in parts[:-1]:
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
                 raise ValueError(f"override {item!r}: {p!r} is not a section")
-        node[parts[-1]] = yaml.safe_load(raw)
+        node[parts[-1]] = value
     return data
+
+
+_BARE = re.compile(r"[\w./@+~-]+")  # flag text that YAML reads as the user means it (numbers, names, paths)
+
+
+def _flag_text(token: str) -> str:
+    return token if _BARE.fullmatch(token) else json.dumps(token)  # a JSON string is a YAML string
+
+
+def flag_override(field: str, raw: str | list[str] | None) -> list[str]:
+    """A command-line shorthand (``--seeds 0 1``) as the override it stands for (``seeds=[0, 1]``).
+
+    Shorthand flags carry text, never their own types: the text goes through the same grammar as
+    ``--set`` (text with spaces, commas or colons-and-spaces is quoted so that it stays one string).
+    """
+    if raw is None:
+        return []
+    if isinstance(raw, list):
+        return [f"{field}=[{', '.join(_flag_text(t) for t in raw)}]"]
+    return [f"{field}={_flag_text(raw)}"]

@@ -1,0 +1,1 @@
+"""The harness's console commands: ``vla-eval`` (``evaluate``) and ``vla-report`` (``report``)."""

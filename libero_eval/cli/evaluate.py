@@ -1,0 +1,136 @@
+"""``vla-eval`` / ``scripts/eval_libero.py``: evaluate policies on LIBERO with OpenVLA-OFT's protocol.
+
+Parallel, sharded and resumable. Every field of the job (``libero_eval.config.EvalJobConfig``) can be
+set with ``--set key=value`` (the value parsed as YAML, checked against the field's type), on top of
+``--config``; the flags below are shorthands that go through the same grammar (``--seeds 0 1`` is
+``--set seeds=[0,1]``; ``--set`` wins over them).
+
+  vla-eval --policy random --suite libero_10 --seeds 0 1 --trials-per-task 1 --max-steps 20 \\
+      --workers 2 --out runs/eval_smoke
+  vla-eval --config configs/eval_libero_long.yaml --shard 0/4 --set worker_timeout_s=1800
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+from vla_lie_head.cli.common import add_set_option, error_text
+
+from ..config import EvalJobConfig, load_job_config
+
+# shorthand flag -> (field of EvalJobConfig, nargs, help); their text is an override of that field
+SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
+    "--suite": ("suite", "+", "suite(s): libero_10 ..., or LIBERO-PRO <base>_{swap,object,lan,task}"),
+    "--seeds": ("seeds", "+", "eval seeds"),
+    "--trials-per-task": ("trials_per_task", None, "episodes per task and seed"),
+    "--tasks": ("tasks", "+", "task ids or names (default: all)"),
+    "--workers": ("workers", None, "simulator worker processes"),
+    "--shard": ("shard", None, "i/n: run the i-th of n contiguous parts of the episode list, or 'auto'"),
+    "--max-steps": ("max_steps", None, "override the suite's step limit (smoke runs)"),
+    "--out": ("out", None, "output directory (episodes.jsonl, summary.{json,md,png}, videos/)"),
+    "--device": ("device", None, "torch device of the policy"),
+    "--video-episodes": ("video_episodes", "+", "N (trials 0..N-1 of each task) or task:trial items"),
+    "--gripper-convention": ("gripper_convention", None, "libero (-1 open, +1 close) or oft ([0, 1], 1 = open)"),
+    "--proprio-rotation": ("proprio_rotation", None, "robosuite or shortest"),
+    "--batch-wait-s": ("batch_wait_s", None, "hold a policy batch this long for busy workers (slow policies)"),
+    "--policy-batching": ("policy_batching", None,
+                          "per_sample (default): one policy call per waiting episode, episodes bit-identical with "
+                          "any number of workers; batched: one call for all waiting workers (faster on a GPU, "
+                          "not reproducible)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vla-eval", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", help="YAML job file (keys of libero_eval.config.EvalJobConfig)")
+    p.add_argument("--policy", action="append",
+                   help="policy directory, oft:<OFT checkpoint dir>[@unnorm_key] (with --gripper-convention oft), "
+                        "baseline (random, zero), scripted (privileged-state expert) or policy server "
+                        "ws://host:port; repeatable")
+    p.add_argument("--name", help="policy id for the records (single --policy only)")
+    p.add_argument("--group", help="group label for the report (single --policy only; default: head name)")
+    p.add_argument("--training-seed", type=int, help="training seed label (single --policy only)")
+    for flag, (field, nargs, text) in SHORTHANDS.items():
+        p.add_argument(flag, dest=field, nargs=nargs, help=f"{text} (= --set {field}=...)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (= --set progress=false)")
+    add_set_option(p, "--set worker_timeout_s=1800 --set render_every_step=true")
+    p.add_argument("--print-config", action="store_true", help="print the resolved job and exit")
+    p.add_argument("--json", action="store_true", help="print the full result (paths, run statistics) as JSON")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
+
+
+def job_overrides(a: argparse.Namespace) -> list[str]:
+    """The flags as ``field=value`` overrides, in the grammar of ``--set`` (which comes last and wins)."""
+    from vla_lie_head.utils.config import flag_override
+
+    out: list[str] = []
+    for field, nargs, _ in SHORTHANDS.values():
+        raw = getattr(a, field)
+        if field == "suite" and raw is not None and len(raw) == 1:
+            raw = raw[0]  # one suite is the scalar form of the field
+        out += flag_override(field, raw)
+    if a.no_progress:
+        out.append("progress=false")
+    if a.policy:
+        if len(a.policy) > 1 and (a.name or a.group or a.training_seed is not None):
+            raise ValueError("--name/--group/--training-seed apply to a single --policy; use --config for several")
+        labels = {"name": a.name, "group": a.group, "training_seed": a.training_seed}
+        entries = [{"path": p, **{k: v for k, v in labels.items() if v is not None}} for p in a.policy]
+        out.append(f"policies={json.dumps(entries)}")  # JSON is YAML
+    return out + list(a.overrides)
+
+
+def build_config(a: argparse.Namespace) -> EvalJobConfig:
+    return load_job_config(a.config, job_overrides(a))
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from ..evaluate import evaluate
+
+    try:
+        cfg = build_config(a)
+        if a.print_config:
+            from vla_lie_head.utils.config import to_dict
+
+            print(json.dumps(to_dict(cfg), indent=2))
+            return 0
+        result = evaluate(cfg)
+    except (ValueError, KeyError, FileNotFoundError, FileExistsError, TypeError) as err:
+        print(f"error: {error_text(err)}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(result, indent=2, default=str))
+    else:
+        for line in result_lines(result):
+            print(line)
+    return 0
+
+
+def result_lines(result: dict) -> list[str]:
+    """One line per policy, then where the summary and the records are (``--json``: everything)."""
+    lines = []
+    for run in result["runs"]:
+        if not run.get("ran"):
+            lines.append(f"{run['policy_id']}: nothing to run ({run['skipped']} episodes already recorded)")
+            continue
+        done = run["episodes"] - run["crashes"]
+        rate = f"{100.0 * run['successes'] / done:.1f}%" if done else "n/a"
+        lines.append(f"{run['policy_id']}: {run['successes']}/{done} successes ({rate}), {run['crashes']} crashes, "
+                     f"{run['ran']} episodes run, {run['skipped']} already recorded, {run['wall_s'] / 60:.1f} min")
+    summary = (result.get("summary") or {}).get("markdown")
+    lines.append(f"summary: {summary}" if summary else f"episodes: {result['episodes_file']}")
+    if summary:
+        lines.append(f"episodes: {result['episodes_file']}")
+    return lines

@@ -1,0 +1,108 @@
+"""``vla-finetune`` / ``scripts/finetune.py``: fine-tune a VLA policy with one of the registered action heads.
+
+Examples:
+  accelerate launch --config_file configs/accelerate/local.yaml scripts/finetune.py --head lie   # the CPU demo
+  python scripts/finetune.py --head l1 --set optim.max_steps=50     # the same without the launcher
+  vla-finetune --head l1 --set optim.max_steps=50                   # the installed command
+  accelerate launch scripts/finetune.py --head lie --resume         # continue from the latest checkpoint
+  python scripts/finetune.py --export runs/lie-seed7/checkpoints/step_00000500   # a checkpoint -> a policy dir
+  accelerate launch --config_file configs/accelerate/cpu_2proc.yaml scripts/finetune.py --head lie \\
+      --set run.run_name=lie-seed7-2proc                            # two CPU processes (gloo), no GPU needed
+  accelerate launch --config_file configs/accelerate/ddp.yaml scripts/finetune.py \\
+      --config configs/libero_long_lie.yaml                         # OFT's LIBERO-Long recipe on 8 GPUs
+
+Overrides: any config field as key.sub=value (value parsed as YAML, checked against the field's type),
+with --set or positionally, e.g. `optim.lr=1e-4 run.save_every=500 data.data_dir=/data/libero_10`.
+Sections: policy (backbone, head), data, loader, optim, run, seed, heads.<name> (per-head tweaks applied
+when that head is chosen). --seed and --run-dir are shorthands for seed=N and run.output_dir/run.run_name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from vla_lie_head.heads.registry import HEADS
+from vla_lie_head.training.checkpoint import CheckpointError
+from vla_lie_head.utils.config import flag_override
+
+from .common import add_set_option, error_text, is_first_process
+from .launch import refuse_quietly
+
+DEFAULT_HEAD = "lie"  # the bare run's head (configs/default.yaml names no head)
+EXPECTED_ERRORS = (FileExistsError, FileNotFoundError, KeyError, ValueError, CheckpointError)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    doc = __doc__ or ""
+    p = argparse.ArgumentParser(prog="vla-finetune", description=doc.split("\n")[0], epilog=doc.split("\n", 2)[2],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--head", choices=sorted(HEADS), default=None,
+                   help=f"action head (default: the config file's policy.head.name; {DEFAULT_HEAD} with "
+                        "configs/default.yaml)")
+    p.add_argument("--config", default=None, help="YAML config (default: configs/default.yaml)")
+    p.add_argument("--seed", default=None, help="training seed: shorthand for --set seed=N")
+    p.add_argument("--run-dir", default=None,
+                   help="run directory (default: <run.output_dir>/<run.run_name or head-seedN>)")
+    p.add_argument("--resume", nargs="?", const="latest", default=None, metavar="PATH",
+                   help="continue a run: alone, from the latest checkpoint of the run directory; with PATH, "
+                        "from that checkpoint directory (or that run directory's latest)")
+    add_set_option(p, "--set optim.lr=1e-4; positional KEY=VALUE works too")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    p.add_argument("--export", metavar="CHECKPOINT",
+                   help="write a policy directory from a checkpoint (or a run directory's latest) and exit; "
+                        "evaluate it with eval_libero.py --policy")
+    p.add_argument("--out", help="with --export: the policy directory (default: <run_dir>/policy-step_XXXXXXXX)")
+    p.add_argument("overrides_pos", nargs="*", metavar="KEY=VALUE", help="config overrides")
+    return p
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
+
+
+def overrides_of(args: argparse.Namespace) -> list[str]:
+    """The shorthand flags as the overrides they stand for, then ``--set`` and positional ones (later wins)."""
+    out = flag_override("seed", args.seed)
+    if args.run_dir is not None:
+        run_dir = Path(args.run_dir)
+        out += flag_override("run.output_dir", str(run_dir.parent)) + flag_override("run.run_name", run_dir.name)
+    return out + list(args.overrides) + list(args.overrides_pos)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.export:
+        from vla_lie_head.training.export import export_checkpoint
+
+        print(f"policy directory: {export_checkpoint(args.export, args.out)}")
+        return 0
+    from vla_lie_head.training import build_train_config, config_to_yaml, summarize, train
+
+    head = args.head if args.head is not None or args.config is not None else DEFAULT_HEAD
+    cfg = build_train_config(args.config, head=head, overrides=overrides_of(args))
+    if args.print_config:
+        print(config_to_yaml(cfg))
+        return 0
+    result = train(cfg, resume=args.resume)
+    if is_first_process():
+        print(summarize(result))
+        print(f"policy directory: {result.policy_dir}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Configuration and input problems: one line and exit 2 (the run directory untouched); a diverged
+    loss: one line and exit 1. In a multi-process launch every rank meets the same refusal; rank 0 says
+    it, and the launch ends without torchrun's failure report (``launch.refuse_quietly``)."""
+    args = parse_args(argv)
+    try:
+        return _run(args)
+    except EXPECTED_ERRORS as err:
+        if is_first_process():
+            print(f"finetune: error: {error_text(err)}", file=sys.stderr)
+        refuse_quietly()
+        return 2
+    except FloatingPointError as err:  # the training diverged
+        print(f"finetune: error: {error_text(err)}", file=sys.stderr)
+        return 1
