@@ -24,21 +24,20 @@ import logging
 import multiprocessing as mp
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any, Callable
 
-import numpy as np
-
 from .env import EpisodeSpec, ObsRequest
 from .policies import LoadedPolicy
-from .protocol import GRIPPER_CONVENTIONS, NUM_WAIT_STEPS, PROPRIO_ROTATIONS, PROTOCOL_VERSION, validate_chunk
+from .policy_calls import POLICY_BATCHING, predict_chunks, share_cores_with_workers
+from .protocol import GRIPPER_CONVENTIONS, NUM_WAIT_STEPS, PROPRIO_ROTATIONS
+from .run_records import RunStats, episode_record
 from .suites import TaskInfo
 from .worker import worker_main
 
 log = logging.getLogger(__name__)
-POLICY_BATCHING = ("per_sample", "batched")
+__all__ = ["Job", "POLICY_BATCHING", "RunStats", "RunnerOptions", "WorkerPool", "predict_chunks"]
 
 
 @dataclass
@@ -76,35 +75,6 @@ class Job:
         return (s.eval_seed, s.suite, s.task_id, s.trial)
 
 
-@dataclass
-class RunStats:
-    episodes: int = 0
-    crashes: int = 0
-    successes: int = 0
-    policy_steps: int = 0
-    wait_steps: int = 0
-    wall_s: float = 0.0
-    policy_s: float = 0.0
-    policy_calls: int = 0
-    batch_items: int = 0
-    answer_rounds: int = 0  # times the waiting workers were answered (together)
-    worker_restarts: int = 0
-    retries: int = 0
-    reset_s: float = 0.0
-    step_s: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        steps = self.policy_steps + self.wait_steps
-        d["steps_per_s"] = steps / self.wall_s if self.wall_s > 0 else None
-        d["mean_batch"] = self.batch_items / self.policy_calls if self.policy_calls else None
-        d["mean_waiting"] = self.batch_items / self.answer_rounds if self.answer_rounds else None
-        d["policy_share"] = self.policy_s / self.wall_s if self.wall_s > 0 else None
-        d["policy_s_per_step"] = self.policy_s / self.policy_steps if self.policy_steps else None
-        return d
-
-
 class _Worker:
     def __init__(self, ctx: Any, index: int, resolution: int):
         self.index = index
@@ -126,66 +96,12 @@ class _Worker:
         self.conn.close()
 
 
-def _share_cores_with_workers(workers: int) -> None:
-    """Leave the simulator workers their cores: cap this process's torch intra-op threads.
-
-    A CPU policy whose thread pool competes with the workers for the same cores stalls on every
-    synchronisation (10x slower steps were measured on 2 cores); a GPU policy does not care.
-    """
-    import os
-
-    import torch
-
-    free = max(1, (os.cpu_count() or 1) - workers)
-    if torch.get_num_threads() > free:
-        torch.set_num_threads(free)
-
-
-def predict_chunks(policy: Any, requests: list[ObsRequest], batching: str = "per_sample"
-                   ) -> list[tuple[np.ndarray | None, str | None]]:
-    """One ``(chunk, None)`` or ``(None, error)`` per request, each answer validated on its own.
-
-    ``per_sample``: one call per request (batch-invariant); ``batched``: one call for all of them.
-    """
-    if batching not in POLICY_BATCHING:
-        raise ValueError(f"policy_batching {batching!r}: expected one of {POLICY_BATCHING}")
-    if batching == "per_sample":
-        return [answer for r in requests for answer in _call_policy(policy, [r])]
-    return _call_policy(policy, requests)
-
-
-def _call_policy(policy: Any, group: list[ObsRequest]) -> list[tuple[np.ndarray | None, str | None]]:
-    batch = {
-        "images": np.stack([r.images for r in group]),
-        "proprio": np.stack([r.proprio for r in group]),
-        "instruction": [r.instruction for r in group],
-        "noise_seed": [int(r.noise_seed) for r in group],
-    }
-    if any(r.privileged is not None for r in group):  # privileged-state policies (libero_eval/scripted)
-        batch["privileged"] = [r.privileged for r in group]
-    try:
-        raw = np.asarray(policy.predict_action_chunk(batch), dtype=np.float64)
-        if raw.ndim != 3 or raw.shape[0] != len(group):
-            validate_chunk(raw, len(group))  # raises, naming the shape that came back
-    except Exception as err:  # the policy crashed: a crash, not a failure
-        error = f"policy error: {type(err).__name__}: {err}"
-        log.error("%s on a batch of %d", error, len(group))
-        return [(None, error)] * len(group)
-    out: list[tuple[np.ndarray | None, str | None]] = []
-    for row in raw:
-        try:
-            out.append((validate_chunk(row[None], 1)[0], None))
-        except ValueError as err:
-            out.append((None, f"policy error: {err}"))
-    return out
-
-
 class WorkerPool:
     """Workers that stay up across ``run`` calls (and policies), so environments are built once."""
 
     def __init__(self, options: RunnerOptions):
         self.options = options
-        _share_cores_with_workers(options.workers)
+        share_cores_with_workers(options.workers)
         self._ctx = mp.get_context("spawn")
         self.workers = [_Worker(self._ctx, i, options.resolution) for i in range(options.workers)]
         self.stats = RunStats()
@@ -242,24 +158,9 @@ class WorkerPool:
         w.last_activity = time.monotonic()
         w.conn.send(("episode", job.key, job.spec.__dict__, job.task.__dict__, options))
 
-    # ------------------------------------------------------------------ records
     def _record(self, lp: LoadedPolicy, job: Job, outcome: dict[str, Any] | None, error: str | None,
                 retries: int, pid: int | None) -> dict[str, Any]:
-        s = job.spec
-        rec: dict[str, Any] = {
-            "policy_id": lp.policy_id, "group": lp.group, "training_seed": lp.training_seed,
-            "policy_source": lp.source, "eval_seed": s.eval_seed, "suite": s.suite, "task_id": s.task_id,
-            "task_name": job.task.name, "instruction": job.task.language, "trial": s.trial,
-            "max_steps": s.max_steps, "env_seed": s.env_seed, "protocol": PROTOCOL_VERSION,
-            "gripper_convention": self.options.gripper_convention,
-            "proprio_rotation": self.options.proprio_rotation, "policy_batching": self.options.policy_batching,
-            "retries": retries, "worker_pid": pid,
-            "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "success": None, "steps": None, "seconds": None, "error": error,
-        }
-        if outcome is not None:
-            rec.update(outcome)
-        return rec
+        return episode_record(lp, job.spec, job.task, self.options, outcome, error, retries, pid)
 
     # ------------------------------------------------------------------ main loop
     def run(
@@ -270,92 +171,67 @@ class WorkerPool:
         progress: bool = True,
     ) -> RunStats:
         """Run ``jobs`` with policy ``lp``; ``on_record`` gets each record as its episode ends."""
-        stats = RunStats()
-        queue: deque[Job] = deque(jobs)
-        attempts: dict[tuple, int] = {}
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(jobs), desc=f"eval {lp.policy_id}", unit="ep", dynamic_ncols=True)
+        run = _PoolRun(self, lp, jobs, on_record, progress)
         t_start = time.perf_counter()
-
-        def emit(rec: dict[str, Any]) -> None:
-            on_record(rec)
-            stats.episodes += 1
-            if rec["error"] is not None:
-                stats.crashes += 1
-            else:
-                stats.successes += int(bool(rec["success"]))
-                stats.policy_steps += int(rec["steps"])
-                stats.wait_steps += NUM_WAIT_STEPS
-                stats.reset_s += rec.get("timing", {}).get("reset_s", 0.0)
-                stats.step_s += rec.get("timing", {}).get("step_s", 0.0)
-            if bar is not None:
-                done = stats.episodes - stats.crashes
-                rate = 100.0 * stats.successes / done if done else 0.0
-                bar.set_postfix_str(f"success {stats.successes}/{done} ({rate:.1f}%), crashes {stats.crashes}")
-                bar.update(1)
-
-        def fail(w: _Worker, reason: str) -> None:
-            """Restart a failed worker; retry its episode once, then record a crash."""
-            job, pid = w.job, w.proc.pid
-            w.kill()
-            idx = self.workers.index(w)
-            self.workers[idx] = _Worker(self._ctx, w.index, self.options.resolution)
-            stats.worker_restarts += 1
-            if job is None or w.aborting:
-                return
-            n = attempts.get(job.key, 0) + 1
-            attempts[job.key] = n
-            if n <= self.options.max_retries:
-                log.warning("worker %s failed on %s (%s); retrying", pid, job.key, reason.splitlines()[-1][:200])
-                stats.retries += 1
-                queue.appendleft(job)
-            else:
-                emit(self._record(lp, job, None, f"worker failed: {reason}", n - 1, pid))
-
         try:
-            while queue or any(w.job is not None for w in self.workers):
-                for w in list(self.workers):
-                    if w.job is None and queue:
-                        job = self._pick(w, queue)
-                        if job is not None:
-                            self._dispatch(w, job, lp)
-                pending: dict[int, tuple[_Worker, ObsRequest]] = {}
-                self._collect(0.5, pending, lp, emit, fail, attempts)
-                if pending:  # grow the batch with whatever else is already waiting
-                    self._collect(0.0, pending, lp, emit, fail, attempts)
-                    deadline = time.monotonic() + self.options.batch_wait_s
-                    while self.options.batch_wait_s > 0:
-                        busy = [w for w in self.workers if w.job is not None and not w.aborting and id(w) not in pending]
-                        left = deadline - time.monotonic()
-                        if not busy or left <= 0:
-                            break
-                        self._collect(left, pending, lp, emit, fail, attempts)
-                    self._answer(lp, pending, stats, emit, attempts)
-                now = time.monotonic()
-                for w in list(self.workers):
-                    if w.job is not None and id(w) not in pending and not w.proc.is_alive():
-                        fail(w, f"worker process exited with code {w.proc.exitcode}")
-                    elif w.job is not None and now - w.last_activity > self.options.worker_timeout_s:
-                        fail(w, f"no message for {self.options.worker_timeout_s:.0f} s (hung)")
+            while run.queue or any(w.job is not None for w in self.workers):
+                self._dispatch_idle(run)
+                pending = self._gather(run)
+                if pending:
+                    self._answer(run, pending)
+                self._check_health(run, pending)
         finally:
-            stats.wall_s = time.perf_counter() - t_start
-            if bar is not None:
-                bar.close()
-        self._accumulate(stats)
-        return stats
+            run.stats.wall_s = time.perf_counter() - t_start
+            run.close()
+        self._accumulate(run.stats)
+        return run.stats
 
-    def _collect(self, timeout: float, pending: dict, lp: LoadedPolicy, emit: Callable, fail: Callable,
-                 attempts: dict) -> None:
+    def _dispatch_idle(self, run: "_PoolRun") -> None:
+        """Give every idle worker the next episode (its own task first)."""
+        for w in list(self.workers):
+            if w.job is None and run.queue:
+                job = self._pick(w, run.queue)
+                if job is not None:
+                    self._dispatch(w, job, run.lp)
+
+    def _gather(self, run: "_PoolRun") -> dict[int, tuple[_Worker, ObsRequest]]:
+        """The workers waiting for a chunk: whoever asks within 0.5 s, then whatever else is already
+        waiting, then (``batch_wait_s`` > 0) busy workers that ask before the deadline."""
+        pending: dict[int, tuple[_Worker, ObsRequest]] = {}
+        self._collect(0.5, pending, run)
+        if not pending:
+            return pending
+        self._collect(0.0, pending, run)
+        deadline = time.monotonic() + self.options.batch_wait_s
+        while self.options.batch_wait_s > 0:
+            busy = [w for w in self.workers if w.job is not None and not w.aborting and id(w) not in pending]
+            left = deadline - time.monotonic()
+            if not busy or left <= 0:
+                break
+            self._collect(left, pending, run)
+        return pending
+
+    def _check_health(self, run: "_PoolRun", pending: dict) -> None:
+        """A busy worker whose process died, or that has been silent too long, has failed."""
+        now = time.monotonic()
+        for w in list(self.workers):
+            if w.job is not None and id(w) not in pending and not w.proc.is_alive():
+                run.fail(w, f"worker process exited with code {w.proc.exitcode}")
+            elif w.job is not None and now - w.last_activity > self.options.worker_timeout_s:
+                run.fail(w, f"no message for {self.options.worker_timeout_s:.0f} s (hung)")
+
+    def _restart(self, w: _Worker) -> None:
+        w.kill()
+        self.workers[self.workers.index(w)] = _Worker(self._ctx, w.index, self.options.resolution)
+
+    def _collect(self, timeout: float, pending: dict, run: "_PoolRun") -> None:
         by_conn = {w.conn: w for w in self.workers if not w.conn.closed}
         for conn in wait(list(by_conn), timeout=timeout):
             w = by_conn[conn]
             try:
                 msg = conn.recv()
             except (EOFError, OSError):
-                fail(w, f"worker pipe closed (exit code {w.proc.exitcode})")
+                run.fail(w, f"worker pipe closed (exit code {w.proc.exitcode})")
                 continue
             w.last_activity = time.monotonic()
             kind = msg[0]
@@ -363,16 +239,16 @@ class WorkerPool:
                 pending[id(w)] = (w, msg[2])
             elif kind == "result" and w.job is not None:
                 job, w.job = w.job, None
-                emit(self._record(lp, job, msg[2], None, attempts.get(job.key, 0), w.proc.pid))
+                run.emit(self._record(run.lp, job, msg[2], None, run.attempts.get(job.key, 0), w.proc.pid))
             elif kind == "aborted":
                 w.job, w.aborting = None, False
             elif kind == "error":
-                fail(w, msg[2])
+                run.fail(w, msg[2])
 
-    def _answer(self, lp: LoadedPolicy, pending: dict, stats: RunStats, emit: Callable, attempts: dict) -> None:
-        items = list(pending.values())
+    def _answer(self, run: "_PoolRun", pending: dict) -> None:
+        items, stats = list(pending.values()), run.stats
         t0 = time.perf_counter()
-        answers = predict_chunks(lp.policy, [r for _, r in items], self.options.policy_batching)
+        answers = predict_chunks(run.lp.policy, [r for _, r in items], self.options.policy_batching)
         stats.policy_s += time.perf_counter() - t0
         stats.policy_calls += 1 if self.options.policy_batching == "batched" else len(items)
         stats.batch_items += len(items)
@@ -384,7 +260,7 @@ class WorkerPool:
                 w.conn.send(("action", chunk))
             else:
                 job = w.job
-                emit(self._record(lp, job, None, error, attempts.get(job.key, 0), w.proc.pid))
+                run.emit(self._record(run.lp, job, None, error, run.attempts.get(job.key, 0), w.proc.pid))
                 w.aborting = True
                 w.conn.send(("abort", error))
 
@@ -392,3 +268,58 @@ class WorkerPool:
         for k, v in s.__dict__.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 setattr(self.stats, k, getattr(self.stats, k) + v)
+
+
+class _PoolRun:
+    """One ``WorkerPool.run``: its queue, the attempts per episode, its statistics and progress bar."""
+
+    def __init__(self, pool: WorkerPool, lp: LoadedPolicy, jobs: list[Job],
+                 on_record: Callable[[dict[str, Any]], None], progress: bool):
+        self.pool, self.lp, self.on_record = pool, lp, on_record
+        self.stats = RunStats()
+        self.queue: deque[Job] = deque(jobs)
+        self.attempts: dict[tuple, int] = {}
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=len(jobs), desc=f"eval {lp.policy_id}", unit="ep", dynamic_ncols=True)
+
+    def emit(self, rec: dict[str, Any]) -> None:
+        """Hand a finished episode's record on and count it."""
+        self.on_record(rec)
+        stats = self.stats
+        stats.episodes += 1
+        if rec["error"] is not None:
+            stats.crashes += 1
+        else:
+            stats.successes += int(bool(rec["success"]))
+            stats.policy_steps += int(rec["steps"])
+            stats.wait_steps += NUM_WAIT_STEPS
+            stats.reset_s += rec.get("timing", {}).get("reset_s", 0.0)
+            stats.step_s += rec.get("timing", {}).get("step_s", 0.0)
+        if self.bar is not None:
+            done = stats.episodes - stats.crashes
+            rate = 100.0 * stats.successes / done if done else 0.0
+            self.bar.set_postfix_str(f"success {stats.successes}/{done} ({rate:.1f}%), crashes {stats.crashes}")
+            self.bar.update(1)
+
+    def fail(self, w: _Worker, reason: str) -> None:
+        """Restart a failed worker; retry its episode once, then record a crash."""
+        job, pid = w.job, w.proc.pid
+        self.pool._restart(w)
+        self.stats.worker_restarts += 1
+        if job is None or w.aborting:
+            return
+        n = self.attempts.get(job.key, 0) + 1
+        self.attempts[job.key] = n
+        if n <= self.pool.options.max_retries:
+            log.warning("worker %s failed on %s (%s); retrying", pid, job.key, reason.splitlines()[-1][:200])
+            self.stats.retries += 1
+            self.queue.appendleft(job)
+        else:
+            self.emit(self.pool._record(self.lp, job, None, f"worker failed: {reason}", n - 1, pid))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

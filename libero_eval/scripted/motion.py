@@ -56,10 +56,5 @@ def servo_action(
     return np.concatenate([dpos, drot, [gripper]]).astype(np.float32)
 
 
-def yaw_rotation(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 # The Panda's top-down grasp: gripper z axis pointing at the floor (a half turn about world x).
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])

@@ -4,23 +4,12 @@ from __future__ import annotations
 
 import torch
 
+from vla_lie_head.backbone.checkpoint import load_openvla_checkpoint, resolve_dtype
 from vla_lie_head.backbone.config import BackboneConfig
 from vla_lie_head.backbone.model import VLABackbone
 from vla_lie_head.backbone.registry import RANDOM_INIT, architecture_config
 from vla_lie_head.backbone.spec import PrismaticSpec
 from vla_lie_head.backbone.tokenizer import byte_level_tokenizer
-
-TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16,
-                "float64": torch.float64}
-
-
-def resolve_dtype(cfg: BackboneConfig, spec: PrismaticSpec) -> torch.dtype:
-    name = cfg.dtype or spec.torch_dtype
-    if name not in TORCH_DTYPES:
-        raise ValueError(f"dtype {name!r} (from BackboneConfig.dtype or config.json torch_dtype) is not one of "
-                         f"{sorted(TORCH_DTYPES)}")
-    return TORCH_DTYPES[name]
-
 
 def build_backbone(cfg: BackboneConfig | dict, *, device: str | torch.device | None = None) -> VLABackbone:
     """Build the backbone named by ``cfg.name``.
@@ -35,8 +24,6 @@ def build_backbone(cfg: BackboneConfig | dict, *, device: str | torch.device | N
             raise ValueError(f"BackboneConfig.checkpoint_path: backbone {cfg.name!r} loads its weights from a local "
                              f"OpenVLA checkpoint directory; set checkpoint_path (random init exists only for "
                              f"{list(RANDOM_INIT)})")
-        from vla_lie_head.backbone.checkpoint import load_openvla_checkpoint
-
         return load_openvla_checkpoint(cfg.checkpoint_path, strict=True, cfg=cfg, device=device)
     spec = PrismaticSpec.from_openvla_config(architecture_config(cfg.name, cfg.image_size), f"registry:{cfg.name}")
     with torch.random.fork_rng(devices=[]):

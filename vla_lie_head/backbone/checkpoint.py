@@ -35,15 +35,23 @@ NOT_IN_OPENVLA = ("proprio_projector.",)  # OFT's additions: trained from scratc
 _LORA_PARTS = (".lora_A.", ".lora_B.", ".lora_embedding_A.", ".lora_embedding_B.", ".lora_magnitude_vector.")
 
 
+TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16,
+                "float64": torch.float64}
+
+
+def resolve_dtype(cfg: BackboneConfig, spec: PrismaticSpec) -> torch.dtype:
+    """The weights' dtype: ``cfg.dtype`` if set, else what the checkpoint's config.json declares."""
+    name = cfg.dtype or spec.torch_dtype
+    if name not in TORCH_DTYPES:
+        raise ValueError(f"dtype {name!r} (from BackboneConfig.dtype or config.json torch_dtype) is not one of "
+                         f"{sorted(TORCH_DTYPES)}")
+    return TORCH_DTYPES[name]
+
+
 def to_openvla_name(name: str) -> str:
+    """Our tensor name -> OpenVLA's (timm's LayerScale ``gamma`` is stored as ``scale_factor``)."""
     if name.startswith("vision_backbone."):
         return re.sub(r"\.(ls[12])\.gamma$", r".\1.scale_factor", name)
-    return name
-
-
-def from_openvla_name(name: str) -> str:
-    if name.startswith("vision_backbone."):
-        return re.sub(r"\.(ls[12])\.scale_factor$", r".\1.gamma", name)
     return name
 
 
@@ -117,8 +125,6 @@ def load_openvla_checkpoint(path: str | Path, strict: bool = True, *, cfg: Backb
     ``cfg`` defaults to one matching the checkpoint (``name`` from its ``vla_lie_head`` section,
     else ``openvla-7b``); ``dtype`` defaults to ``cfg.dtype`` or the checkpoint's ``torch_dtype``.
     """
-    from vla_lie_head.backbone.build import resolve_dtype
-
     path = Path(path)
     config_file = path / "config.json"
     if not config_file.is_file():

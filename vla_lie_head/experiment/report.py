@@ -139,51 +139,73 @@ def _frame_table(frame: dict | None) -> str:
     return "\n".join(lines)
 
 
+COLORS = {"l1": "#7f7f7f", "euclidean": "#d62728", "lie": "#17becf"}
+
+
 def _plots(agg: dict, frame: dict | None, out: Path) -> None:
+    """One PNG per analysis (the frame-covariance plot only when it was measured)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"l1": "#7f7f7f", "euclidean": "#d62728", "lie": "#17becf"}
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    figures = [("action_error_per_step", _plot_action_error, (10, 3.6)), ("lookahead_jitter", _plot_jitter, None),
+               ("speed_quality", _plot_speed_quality, None), ("mode_coverage", _plot_mode_coverage, None)]
+    for name, draw, size in figures:
+        fig = plt.figure(figsize=size or (5.5, 3.6))
+        draw(fig, agg)
+        _save(fig, out / f"{name}.png")
+    if frame:
+        fig = plt.figure(figsize=(5.5, 3.6))
+        _plot_frame(fig, frame)
+        _save(fig, out / "frame_covariance.png")
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_action_error(fig, agg: dict) -> None:
+    axes = fig.subplots(1, 2)
     for h, e in agg["heads"].items():
         for ax, key, label in ((axes[0], "rotation_error_deg_per_step", "rotation error (deg)"),
                                (axes[1], "translation_error_per_step", "translation error (controller units)")):
             m, s = np.array(e[key]["mean"]), np.array(e[key]["std"])
             x = np.arange(1, len(m) + 1)
-            ax.plot(x, m, marker="o", color=colors.get(h), label=h)
-            ax.fill_between(x, m - s, m + s, color=colors.get(h), alpha=0.2)
+            ax.plot(x, m, marker="o", color=COLORS.get(h), label=h)
+            ax.fill_between(x, m - s, m + s, color=COLORS.get(h), alpha=0.2)
             ax.set_xlabel("chunk step")
             ax.set_ylabel(label)
     axes[0].legend()
     fig.suptitle("Action error per chunk step (held-out split, mean ± std over seeds)")
-    fig.tight_layout()
-    fig.savefig(out / "action_error_per_step.png", dpi=120)
-    plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+
+def _plot_jitter(fig, agg: dict) -> None:
+    ax = fig.subplots()
     for h, e in agg["heads"].items():
         if "lookahead_jitter_deg" in e:
             m, s = np.array(e["lookahead_jitter_deg"]["mean"]), np.array(e["lookahead_jitter_deg"]["std"])
             x = np.arange(1, len(m) + 1)
-            ax.errorbar(x, m, yerr=s, marker="o", capsize=3, color=colors.get(h), label=h)
+            ax.errorbar(x, m, yerr=s, marker="o", capsize=3, color=COLORS.get(h), label=h)
     ax.set_xlabel("denoising step")
     ax.set_ylabel("consecutive clean estimates (deg)")
     ax.set_yscale("log")
     ax.legend()
     ax.set_title("Look-ahead stability (geodesic jitter)")
-    fig.tight_layout()
-    fig.savefig(out / "lookahead_jitter.png", dpi=120)
-    plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+
+def _plot_speed_quality(fig, agg: dict) -> None:
+    ax = fig.subplots()
     for h, e in agg["heads"].items():
         rows = e["k_sweep"]
         xs = [r["chunk_latency_ms"]["mean"] for r in rows]
         ys = [r["rotation_error_deg"]["mean"] for r in rows]
         es = [r["rotation_error_deg"]["std"] for r in rows]
-        ax.errorbar(xs, ys, yerr=es, marker="o", capsize=3, color=colors.get(h), label=h)
+        ax.errorbar(xs, ys, yerr=es, marker="o", capsize=3, color=COLORS.get(h), label=h)
         for r, x, y in zip(rows, xs, ys):
             if r["num_steps"]:
                 ax.annotate(f"K={r['num_steps']}", (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
@@ -191,43 +213,37 @@ def _plots(agg: dict, frame: dict | None, out: Path) -> None:
     ax.set_ylabel("rotation error (deg)")
     ax.legend()
     ax.set_title("Speed / quality over denoising steps K")
-    fig.tight_layout()
-    fig.savefig(out / "speed_quality.png", dpi=120)
-    plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+
+def _plot_mode_coverage(fig, agg: dict) -> None:
+    ax = fig.subplots()
     heads = [h for h in agg["heads"] if "near neither mode (bimodal)" in agg["heads"][h]]
     for i, h in enumerate(heads):
         e = agg["heads"][h]
         ax.bar(i - 0.2, e["scenes with both modes"]["mean"], 0.4, yerr=e["scenes with both modes"]["std"],
-               color=colors.get(h), capsize=3)
+               color=COLORS.get(h), capsize=3)
         ax.bar(i + 0.2, e["near neither mode (bimodal)"]["mean"], 0.4, yerr=e["near neither mode (bimodal)"]["std"],
-               color=colors.get(h), alpha=0.45, hatch="//", capsize=3)
+               color=COLORS.get(h), alpha=0.45, hatch="//", capsize=3)
     ax.set_xticks(range(len(heads)), heads)
     ax.set_ylabel("fraction")
     ax.set_title("Bimodal scenes: solid = scenes with both modes sampled,\nhatched = samples near neither mode",
                  fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "mode_coverage.png", dpi=120)
-    plt.close(fig)
 
-    if frame:
-        fig, ax = plt.subplots(figsize=(5.5, 3.6))
-        for name in ("lie", "euclidean"):
-            xs = [r["sigma"] for r in frame[name]]
-            ys = [max(r["left_translation_error_mean"], 1e-17) for r in frame[name]]
-            ax.plot(xs, ys, marker="o", color=colors[name], label=name)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xticks(xs, [f"{x:g}" for x in xs])
-        ax.minorticks_off()
-        ax.set_xlabel("noise level sigma")
-        ax.set_ylabel("geodesic error of the frame identity")
-        ax.set_title("Frame covariance of noising (change of world frame)")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / "frame_covariance.png", dpi=120)
-        plt.close(fig)
+
+def _plot_frame(fig, frame: dict) -> None:
+    ax = fig.subplots()
+    for name in ("lie", "euclidean"):
+        xs = [r["sigma"] for r in frame[name]]
+        ys = [max(r["left_translation_error_mean"], 1e-17) for r in frame[name]]
+        ax.plot(xs, ys, marker="o", color=COLORS[name], label=name)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xticks(xs, [f"{x:g}" for x in xs])
+    ax.minorticks_off()
+    ax.set_xlabel("noise level sigma")
+    ax.set_ylabel("geodesic error of the frame identity")
+    ax.set_title("Frame covariance of noising (change of world frame)")
+    ax.legend()
 
 
 def _paragraphs(agg: dict, frame: dict | None) -> str:

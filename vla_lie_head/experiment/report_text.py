@@ -18,8 +18,17 @@ def _cmp_sentence(agg: dict, pair: str, metric: str, unit: str = "") -> str:
 
 
 def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
-    heads = agg["heads"]
-    paras = []
+    """The analysis section: one paragraph per question, each written only when its numbers exist."""
+    paras: list[str] = []
+    for write in (_verdicts, _action_error, _mode_coverage, _manifold, _lookahead):
+        write(agg, paras)
+    _frame_covariance(frame, paras)
+    _cost(agg, paras)
+    return "\n\n".join(paras)
+
+
+def _verdicts(agg: dict, paras: list[str]) -> None:
+    """The short answer: the rotation-error verdict of every comparison."""
     verdicts = []
     for pair, rows in agg["comparisons"].items():
         c = rows.get("rotation error (deg)")
@@ -28,6 +37,9 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
     if verdicts:
         paras.append("**In short (rotation error on held-out data, 3 training seeds).** " + "; ".join(verdicts) + ".")
 
+
+def _action_error(agg: dict, paras: list[str]) -> None:
+    """Rotation and translation error against the demonstrations."""
     s = [_cmp_sentence(agg, p, "rotation error (deg)", " deg") for p in agg["comparisons"]]
     t = [_cmp_sentence(agg, p, "translation error (units)") for p in agg["comparisons"]]
     paras.append(
@@ -38,6 +50,10 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
         "mean anything; the absolute errors say how far a CPU-sized model gets on this data, not what "
         "OpenVLA-7B would reach.")
 
+
+def _mode_coverage(agg: dict, paras: list[str]) -> None:
+    """The bimodal scenes: samples near neither mode, scenes with both."""
+    heads = agg["heads"]
     if any("near neither mode (bimodal)" in h for h in heads.values()):
         parts = [f"{n}: {_ms(h.get('near neither mode (bimodal)'))} of samples near neither valid target, "
                  f"{_ms(h.get('scenes with both modes'))} of scenes with samples at both"
@@ -57,6 +73,10 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
             "the modes are apart, i.e. imprecise." + (f" {scenes} bimodal scenes per policy" if scenes else "")
             + " make these fractions coarse.")
 
+
+def _manifold(agg: dict, paras: list[str]) -> None:
+    """Orthogonality and determinant errors of the output rotations."""
+    heads = agg["heads"]
     man = "; ".join(f"{n} {h['manifold']['orthogonality_error_max']:.1e} / {h['manifold']['determinant_error_max']:.1e}"
                     for n, h in heads.items())
     paras.append(
@@ -65,6 +85,10 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
         "float32 round-off for all three by construction; the paper's manifold drift concerns heads that regress "
         "rotation matrices, which none of these do.")
 
+
+def _lookahead(agg: dict, paras: list[str]) -> None:
+    """Geodesic jitter between consecutive clean estimates (lie vs euclidean)."""
+    heads = agg["heads"]
     jit = {n: h["lookahead_jitter_deg"]["mean"] for n, h in heads.items() if "lookahead_jitter_deg" in h}
     if len(jit) == 2 and "lie" in jit and "euclidean" in jit:
         ml, me = sum(jit["lie"]) / len(jit["lie"]), sum(jit["euclidean"]) / len(jit["euclidean"])
@@ -76,6 +100,9 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
             "so the paper's explanation (SVD projection amplifying errors) does not apply here and any difference "
             "comes from the noising geometry and what the networks learned.")
 
+
+def _frame_covariance(frame: dict | None, paras: list[str]) -> None:
+    """The frame identity of the two noising geometries."""
     if frame:
         lie_max = max(r["left_translation_error_max"] for r in frame["lie"])
         euc = ", ".join(f"{r['left_translation_error_mean']:.3f} at sigma {r['sigma']}" for r in frame["euclidean"])
@@ -88,6 +115,10 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
             f"(max {conj:.1e}), because `Ad_h` is linear: the covariance that separates the two is the one under a "
             "change of the world frame of the pose. This is a property of the noising maps, independent of training.")
 
+
+def _cost(agg: dict, paras: list[str]) -> None:
+    """Chunk latency at batch 1 against the l1 head's."""
+    heads = agg["heads"]
     if "l1" in heads:
         base = [r for r in heads["l1"]["k_sweep"]][0]["chunk_latency_ms"]["mean"]
         rows = []
@@ -103,4 +134,3 @@ def analysis_paragraphs(agg: dict, frame: dict | None) -> str:
             "heads' extra cost is the small denoiser times K (see the speed/quality table and plot). On the tiny "
             "backbone the head is a large share of the total; with OpenVLA-7B the backbone dominates "
             "(`benchmarks/bench_heads.py` measures the mid-size case).")
-    return "\n\n".join(paras)

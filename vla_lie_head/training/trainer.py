@@ -19,28 +19,32 @@ from typing import Any
 
 import torch
 from accelerate import Accelerator, DataLoaderConfiguration, DistributedDataParallelKwargs
-from accelerate.utils import set_seed
+from accelerate.utils import broadcast_object_list, set_seed
 from tqdm.auto import tqdm
 
 from vla_lie_head.utils.lock import LockedError, PathLock
 
-from .checkpoint import (
-    TrainingProgress,
-    install_checkpoint_hooks,
-    latest_checkpoint,
-    load_first_readable,
-    resume_candidates,
-    save_checkpoint,
-)
-from .config import TrainConfig, config_differences, config_from_yaml_text, config_to_yaml
+from .checkpoint import TrainingProgress, install_checkpoint_hooks, load_first_readable, resume_candidates, save_checkpoint
+from .config import TrainConfig
 from .data_setup import build_datasets, build_loaders
-from .metrics_log import MetricsLogger, read_metrics, truncate_metrics
+from .metrics_log import MetricsLogger, truncate_metrics
 from .optim import build_optimizer, build_scheduler
+from .run_files import (
+    CONFIG_FILE,
+    LOCK_FILE,
+    POLICY_DIR,
+    Averages,
+    batch_stream,
+    check_run_dir,
+    finished,
+    nan_message,
+    val_history,
+    write_config,
+)
 from .validation import evaluate
 
-CONFIG_FILE = "train_config.yaml"
-POLICY_DIR = "policy"
-LOCK_FILE = ".lock"
+__all__ = ["CONFIG_FILE", "LOCK_FILE", "POLICY_DIR", "TrainResult", "make_accelerator", "summarize", "train"]
+
 UNITS = ("units: rot_err_deg in degrees; trans_err and action_l1 in raw action units (translation: 1 unit = "
          "0.05 m in LIBERO's controller); gripper_acc is the fraction of steps with the right gripper sign")
 
@@ -78,85 +82,6 @@ def make_accelerator(cfg: TrainConfig) -> Accelerator:
     )
 
 
-def _check_run_dir(cfg: TrainConfig, resume: str | None) -> None:
-    """Never start a fresh run on top of a run directory that holds finished work."""
-    run_dir = cfg.run_dir
-    if resume is None and latest_checkpoint(run_dir) is not None:
-        raise FileExistsError(
-            f"{run_dir} already holds checkpoints; pass --resume to continue that run, or pick another "
-            "run.run_name / run.output_dir"
-        )
-
-
-def _nan_message(step: int, loss: float, head: str, run_dir: Path) -> str:
-    """What a non-finite loss leaves: the last checkpoint, if there is one (never claim one that is not)."""
-    last = latest_checkpoint(run_dir)
-    where = (f"the last checkpoint, {last}, is intact (continue from it with --resume, e.g. with a lower "
-             f"optim.lr)" if last is not None else "no checkpoint was written yet")
-    return f"step {step}: the loss is {loss} (head {head}); {where}"
-
-
-def _val_history(run_dir: Path) -> list[dict[str, Any]]:
-    return [{"step": r["step"], **{k: v for k, v in r.items() if k.startswith("val/")}}
-            for r in read_metrics(run_dir) if r.get("split") == "val"]
-
-
-def _finished(run_dir: Path, step: int) -> bool:
-    """The run ended at ``step``: its policy directory was written from that step."""
-    import json
-
-    meta_file = run_dir / POLICY_DIR / "config.json"
-    try:
-        return json.loads(meta_file.read_text()).get("training_steps") == step
-    except (OSError, ValueError):
-        return False
-
-
-def _write_config(cfg: TrainConfig, resuming: bool) -> list[str]:
-    """Save the resolved config; when resuming, return the keys that differ from the saved one."""
-    path = cfg.run_dir / CONFIG_FILE
-    diffs: list[str] = []
-    if resuming and path.is_file():
-        diffs = config_differences(config_from_yaml_text(path.read_text(), str(path)), cfg)
-        if diffs:
-            path.with_name(f"train_config.before_resume_{int(time.time())}.yaml").write_text(path.read_text())
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".yaml.tmp")
-    tmp.write_text(config_to_yaml(cfg))
-    tmp.replace(path)
-    return diffs
-
-
-def _batch_stream(accelerator: Accelerator, loader, sampler, progress: TrainingProgress) -> Iterator[dict[str, Any]]:
-    """Endless micro-batches continuing exactly at ``progress.micro_batches`` (epoch, offset in epoch)."""
-    per_epoch = len(loader)
-    epoch, offset = divmod(progress.micro_batches, per_epoch)
-    while True:
-        sampler.set_epoch(epoch)
-        loader.set_epoch(epoch)
-        source = accelerator.skip_first_batches(loader, offset) if offset else loader
-        yield from source
-        epoch, offset = epoch + 1, 0
-
-
-class _Averages:
-    """Running means of the logged scalars between two log lines."""
-
-    def __init__(self) -> None:
-        self.sums: dict[str, float] = {}
-        self.n = 0
-
-    def add(self, values: dict[str, float]) -> None:
-        for k, v in values.items():
-            self.sums[k] = self.sums.get(k, 0.0) + float(v)
-        self.n += 1
-
-    def pop(self) -> dict[str, float]:
-        out = {k: v / max(self.n, 1) for k, v in self.sums.items()}
-        self.sums, self.n = {}, 0
-        return out
-
-
 def _lock_run_dir(accelerator: Accelerator, run_dir: Path) -> PathLock | None:
     """The main process locks the run directory; every process raises the same refusal if it is taken."""
     lock, refusal = None, None
@@ -167,8 +92,6 @@ def _lock_run_dir(accelerator: Accelerator, run_dir: Path) -> PathLock | None:
         except LockedError as err:
             refusal = str(err)
     if accelerator.num_processes > 1:
-        from accelerate.utils import broadcast_object_list
-
         refusal = broadcast_object_list([refusal])[0]
     if refusal is not None:
         raise LockedError(refusal)
@@ -193,168 +116,217 @@ def train(cfg: TrainConfig, resume: str | None = None, callbacks: Sequence[StepC
 
 def _train(cfg: TrainConfig, accelerator: Accelerator, resume: str | None,
            callbacks: Sequence[StepCallback]) -> TrainResult:
-    run_dir = cfg.run_dir
-    main = accelerator.is_main_process
-    _check_run_dir(cfg, resume)  # on every process: one process raising alone would leave the others waiting
-    candidates = resume_candidates(resume, run_dir) if resume is not None else []
-    checkpoint = candidates[0] if candidates else None
-    accelerator.wait_for_everyone()
+    """The run in its named steps: build, restore, announce, the loop, the end."""
+    run = _Training(cfg, accelerator, callbacks)
+    run.build(resume)
+    if run.restore():
+        return TrainResult(run.run_dir, run.run_dir / POLICY_DIR, run.progress.step, val_history(run.run_dir))
+    run.announce()
+    return run.loop()
 
-    set_seed(cfg.seed)  # identical model init on every process
-    with accelerator.main_process_first():
-        train_ds, val_ds, stats = build_datasets(cfg, say=accelerator.print)
-    from vla_lie_head.policy import VLAPolicy  # heavy import (backbone) kept out of module import time
 
-    policy = VLAPolicy(cfg.policy, stats)
-    optimizer = build_optimizer(policy, cfg.optim)
-    scheduler = build_scheduler(optimizer, cfg.optim)
-    train_loader, val_loader = build_loaders(cfg, accelerator.num_processes, train_ds, val_ds)
-    sampler = train_loader.sampler  # the data package's EpochSampler; prepare() keeps this very object
-    model, optimizer, train_loader, scheduler = accelerator.prepare(policy, optimizer, train_loader, scheduler)
-    if val_loader is not None:
-        val_loader = accelerator.prepare_data_loader(val_loader)
-    progress = TrainingProgress()
-    accelerator.register_for_checkpointing(progress)
-    install_checkpoint_hooks(accelerator, trainable_only=not cfg.run.save_frozen_weights)
+class _Training:
+    """One run's state between the steps of ``train`` (the loop's objects, the time not spent training)."""
 
-    diffs: list[str] = []
-    if main:
-        diffs = _write_config(cfg, resuming=checkpoint is not None)
-    if checkpoint is not None:
-        checkpoint, meta = load_first_readable(accelerator, candidates, progress, say=accelerator.print)
-        if progress.step >= cfg.optim.max_steps and _finished(run_dir, progress.step):
-            accelerator.print(
-                f"[finetune] {run_dir} is already at max_steps={cfg.optim.max_steps} (step {progress.step}) and its "
-                f"policy is saved; nothing to do. To train it further: --resume --set optim.max_steps=<more>")
-            return TrainResult(run_dir, run_dir / POLICY_DIR, progress.step, _val_history(run_dir))
-        if main:
-            truncate_metrics(run_dir, progress.step, meta.get("metrics_bytes"))
-    else:
-        set_seed(cfg.seed, device_specific=True)  # independent noise streams per process from here on
-    accelerator.wait_for_everyone()
+    def __init__(self, cfg: TrainConfig, accelerator: Accelerator, callbacks: Sequence[StepCallback]):
+        self.cfg, self.acc, self.callbacks = cfg, accelerator, callbacks
+        self.run_dir = cfg.run_dir
+        self.main = accelerator.is_main_process
+        self.paused_s = 0.0  # seconds spent validating / checkpointing since the last log line (not training)
+        self.accum, self.max_steps = cfg.optim.grad_accumulation_steps, cfg.optim.max_steps
+        self.global_batch = cfg.optim.batch_size * accelerator.num_processes * self.accum
 
-    logger = MetricsLogger(run_dir, enabled=main, tensorboard=cfg.run.tensorboard)
-    result = TrainResult(run_dir=run_dir, policy_dir=run_dir / POLICY_DIR, steps=progress.step)
-    if checkpoint is not None:  # the validations before the resume (step 0 first), for the closing summary
-        result.val_history = _val_history(run_dir) if main else []
-    accum, max_steps = cfg.optim.grad_accumulation_steps, cfg.optim.max_steps
-    global_batch = cfg.optim.batch_size * accelerator.num_processes * accum
-    if main:
-        n_train = sum(p.numel() for p in policy.parameters() if p.requires_grad)
-        where = f"resuming from {checkpoint} at step {progress.step}" if checkpoint else "fresh start"
-        accelerator.print(
-            f"[finetune] head={cfg.head_name} run_dir={run_dir} processes={accelerator.num_processes} "
-            f"device={accelerator.device} mixed_precision={cfg.optim.mixed_precision} global_batch={global_batch} "
-            f"train_samples={len(train_ds)} val_samples={len(val_ds) if val_ds is not None else 0} "
-            f"trainable_params={n_train} ({where})"
+    def build(self, resume: str | None) -> None:
+        """Check the run directory, then the data, the policy, the optimizer; prepared by accelerate."""
+        cfg, acc = self.cfg, self.acc
+        check_run_dir(cfg, resume)  # on every process: one process raising alone would leave the others waiting
+        self.candidates = resume_candidates(resume, self.run_dir) if resume is not None else []
+        self.checkpoint = self.candidates[0] if self.candidates else None
+        acc.wait_for_everyone()
+        set_seed(cfg.seed)  # identical model init on every process
+        with acc.main_process_first():
+            self.train_ds, self.val_ds, stats = build_datasets(cfg, say=acc.print)
+        # Imported here, not at the top: the backbone (transformers, timm) takes seconds to import, and the
+        # command's --help, --print-config and config checks do not need it.
+        from vla_lie_head.policy import VLAPolicy
+
+        self.policy = VLAPolicy(cfg.policy, stats)
+        optimizer = build_optimizer(self.policy, cfg.optim)
+        scheduler = build_scheduler(optimizer, cfg.optim)
+        train_loader, val_loader = build_loaders(cfg, acc.num_processes, self.train_ds, self.val_ds)
+        self.sampler = train_loader.sampler  # the data package's EpochSampler; prepare() keeps this very object
+        self.model, self.optimizer, self.train_loader, self.scheduler = acc.prepare(
+            self.policy, optimizer, train_loader, scheduler)
+        self.val_loader = acc.prepare_data_loader(val_loader) if val_loader is not None else None
+        self.progress = TrainingProgress()
+        acc.register_for_checkpointing(self.progress)
+        install_checkpoint_hooks(acc, trainable_only=not cfg.run.save_frozen_weights)
+
+    def restore(self) -> bool:
+        """Save the config and load the checkpoint to resume from; True if the run is already finished."""
+        cfg, acc = self.cfg, self.acc
+        self.diffs = write_config(cfg, resuming=self.checkpoint is not None) if self.main else []
+        if self.checkpoint is not None:
+            self.checkpoint, meta = load_first_readable(acc, self.candidates, self.progress, say=acc.print)
+            if self.progress.step >= cfg.optim.max_steps and finished(self.run_dir, self.progress.step):
+                acc.print(
+                    f"[finetune] {self.run_dir} is already at max_steps={cfg.optim.max_steps} (step "
+                    f"{self.progress.step}) and its policy is saved; nothing to do. To train it further: "
+                    "--resume --set optim.max_steps=<more>")
+                return True
+            if self.main:
+                truncate_metrics(self.run_dir, self.progress.step, meta.get("metrics_bytes"))
+        else:
+            set_seed(cfg.seed, device_specific=True)  # independent noise streams per process from here on
+        acc.wait_for_everyone()
+        return False
+
+    def announce(self) -> None:
+        """Open the metrics log and say what runs where."""
+        cfg, acc = self.cfg, self.acc
+        self.logger = MetricsLogger(self.run_dir, enabled=self.main, tensorboard=cfg.run.tensorboard)
+        self.result = TrainResult(run_dir=self.run_dir, policy_dir=self.run_dir / POLICY_DIR, steps=self.progress.step)
+        if self.checkpoint is not None:  # the validations before the resume (step 0 first), for the closing summary
+            self.result.val_history = val_history(self.run_dir) if self.main else []
+        if not self.main:
+            return
+        n_train = sum(p.numel() for p in self.policy.parameters() if p.requires_grad)
+        where = f"resuming from {self.checkpoint} at step {self.progress.step}" if self.checkpoint else "fresh start"
+        n_val = len(self.val_ds) if self.val_ds is not None else 0
+        acc.print(
+            f"[finetune] head={cfg.head_name} run_dir={self.run_dir} processes={acc.num_processes} "
+            f"device={acc.device} mixed_precision={cfg.optim.mixed_precision} global_batch={self.global_batch} "
+            f"train_samples={len(self.train_ds)} val_samples={n_val} trainable_params={n_train} ({where})"
         )
-        if diffs:
-            accelerator.print(f"[finetune] warning: the config differs from the saved one in {diffs}")
+        if self.diffs:
+            acc.print(f"[finetune] warning: the config differs from the saved one in {self.diffs}")
 
-    paused = [0.0]  # seconds spent validating / checkpointing since the last log line (not training)
-
-    def validate(step: int) -> None:
-        if val_loader is None:
+    def validate(self, step: int) -> None:
+        if self.val_loader is None:
             return
         t0 = time.perf_counter()
-        values = evaluate(accelerator, model, val_loader, cfg.run.val_num_sampling_steps, seed=cfg.seed)
+        values = evaluate(self.acc, self.model, self.val_loader, self.cfg.run.val_num_sampling_steps,
+                          seed=self.cfg.seed)
         values["val/seconds"] = time.perf_counter() - t0
-        paused[0] += values["val/seconds"]
-        result.val_history.append({"step": step, **values})
-        logger.log(step, "val", values)
-        if main:
+        self.paused_s += values["val/seconds"]
+        self.result.val_history.append({"step": step, **values})
+        self.logger.log(step, "val", values)
+        if self.main:
             shown = ", ".join(f"{k[4:]}={v:.4g}" for k, v in values.items() if k != "val/seconds")
             tqdm.write(f"[finetune] step {step} validation: {shown}")  # on its own line, not glued to the bar
 
-    def checkpoint_now(step: int) -> None:
+    def save(self, step: int) -> None:
         t0 = time.perf_counter()
-        save_checkpoint(accelerator, run_dir, progress, cfg.run.keep_last,
-                        extra={"head": cfg.head_name, "max_steps": max_steps, "metrics_bytes": logger.size()})
-        paused[0] += time.perf_counter() - t0
+        save_checkpoint(self.acc, self.run_dir, self.progress, self.cfg.run.keep_last,
+                        extra={"head": self.cfg.head_name, "max_steps": self.max_steps,
+                               "metrics_bytes": self.logger.size()})
+        self.paused_s += time.perf_counter() - t0
 
-    bar = tqdm(total=max_steps, initial=progress.step, disable=not (main and cfg.run.progress_bar),
-               desc=f"finetune[{cfg.head_name}]", dynamic_ncols=True)
-    averages = _Averages()
-    last_saved = progress.step if checkpoint is not None else -1
-    try:
-        if progress.step == 0:
-            validate(0)
-        stream = _batch_stream(accelerator, train_loader, sampler, progress)
-        t_last, samples_since, paused[0] = time.perf_counter(), 0, 0.0
-        while progress.step < max_steps:
-            model.train()
-            step_ids: list[int] = []
-            losses = []
-            for k in range(accum):
-                batch = next(stream)
-                if cfg.run.log_sample_ids:
-                    step_ids.extend(accelerator.gather(batch["index"].to(accelerator.device)).tolist())
-                sync = contextlib.nullcontext() if k == accum - 1 else accelerator.no_sync(model)
-                with sync:
-                    loss, info = model(batch)
-                    if not torch.isfinite(loss):
-                        raise FloatingPointError(_nan_message(progress.step + 1, loss.item(), cfg.head_name, run_dir))
-                    accelerator.backward(loss / accum)
-                progress.micro_batches += 1
-                losses.append(loss.detach())
-                averages.add({k2: v for k2, v in info.items() if isinstance(v, (int, float))})
-            grad_norm = None
-            if cfg.optim.max_grad_norm is not None:
-                grad_norm = accelerator.clip_grad_norm_(model.parameters(), cfg.optim.max_grad_norm)
-            optimizer.step()
-            scheduler.step()
-            optimizer.zero_grad(set_to_none=True)
-            progress.step += 1
-            progress.samples_seen += global_batch
-            samples_since += global_batch
-            step = progress.step
+    def optimizer_step(self, stream: Iterator[dict[str, Any]], averages: Averages) -> tuple[list, list[int], Any]:
+        """One optimizer step over ``accum`` micro-batches (gradients synchronized on the last one only)."""
+        acc, model = self.acc, self.model
+        model.train()
+        step_ids: list[int] = []
+        losses = []
+        for k in range(self.accum):
+            batch = next(stream)
+            if self.cfg.run.log_sample_ids:
+                step_ids.extend(acc.gather(batch["index"].to(acc.device)).tolist())
+            sync = contextlib.nullcontext() if k == self.accum - 1 else acc.no_sync(model)
+            with sync:
+                loss, info = model(batch)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(nan_message(self.progress.step + 1, loss.item(), self.cfg.head_name,
+                                                         self.run_dir))
+                acc.backward(loss / self.accum)
+            self.progress.micro_batches += 1
+            losses.append(loss.detach())
+            averages.add({k2: v for k2, v in info.items() if isinstance(v, (int, float))})
+        grad_norm = None
+        if self.cfg.optim.max_grad_norm is not None:
+            grad_norm = acc.clip_grad_norm_(model.parameters(), self.cfg.optim.max_grad_norm)
+        self.optimizer.step()
+        self.scheduler.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        self.progress.step += 1
+        self.progress.samples_seen += self.global_batch
+        return losses, step_ids, grad_norm
 
-            if cfg.run.log_every and (step % cfg.run.log_every == 0 or step == max_steps) or cfg.run.log_sample_ids:
-                # the head's own terms (averaged since the last line) and the loss, averaged over processes
-                head_terms = averages.pop()
-                keys = sorted(head_terms)
-                local = torch.tensor([float(torch.stack(losses).mean())] + [head_terms[k] for k in keys],
-                                     dtype=torch.float64, device=accelerator.device)
-                reduced = accelerator.reduce(local, reduction="mean").tolist()
-                loss_mean = reduced[0]
-                dt = max(time.perf_counter() - t_last - paused[0], 1e-9)
-                values = {**{f"head/{k}": v for k, v in zip(keys, reduced[1:])},
-                          "loss": loss_mean, "lr": scheduler.get_last_lr()[0],
-                          "samples_per_s": samples_since / dt, "samples_seen": progress.samples_seen}
-                if grad_norm is not None:
-                    values["grad_norm"] = float(grad_norm)
-                if step_ids:
-                    values["sample_ids"] = step_ids
-                logger.log(step, "train", values)
-                bar.set_postfix(loss=f"{loss_mean:.4f}", samples_s=f"{values['samples_per_s']:.1f}")
-                t_last, samples_since, paused[0] = time.perf_counter(), 0, 0.0
-            bar.update(1)
+    def log_line(self, losses: list, step_ids: list[int], grad_norm: Any, averages: Averages,
+                 samples_since: int, t_last: float) -> dict[str, Any]:
+        """The head's own terms (averaged since the last line) and the loss, averaged over processes."""
+        head_terms = averages.pop()
+        keys = sorted(head_terms)
+        local = torch.tensor([float(torch.stack(losses).mean())] + [head_terms[k] for k in keys],
+                             dtype=torch.float64, device=self.acc.device)
+        reduced = self.acc.reduce(local, reduction="mean").tolist()
+        dt = max(time.perf_counter() - t_last - self.paused_s, 1e-9)
+        values = {**{f"head/{k}": v for k, v in zip(keys, reduced[1:])},
+                  "loss": reduced[0], "lr": self.scheduler.get_last_lr()[0],
+                  "samples_per_s": samples_since / dt, "samples_seen": self.progress.samples_seen}
+        if grad_norm is not None:
+            values["grad_norm"] = float(grad_norm)
+        if step_ids:
+            values["sample_ids"] = step_ids
+        self.logger.log(self.progress.step, "train", values)
+        return values
 
-            if cfg.run.save_every and step % cfg.run.save_every == 0 and step < max_steps:
-                checkpoint_now(step)
-                last_saved = step
-            if cfg.run.eval_every and step % cfg.run.eval_every == 0 and step < max_steps:
-                validate(step)
-            for cb in callbacks:
-                cb(step)
+    def loop(self) -> TrainResult:
+        """Validate at step 0, train to ``max_steps`` (logging, checkpoints, validations), then the end."""
+        cfg, progress = self.cfg, self.progress
+        bar = tqdm(total=self.max_steps, initial=progress.step, disable=not (self.main and cfg.run.progress_bar),
+                   desc=f"finetune[{cfg.head_name}]", dynamic_ncols=True)
+        averages = Averages()
+        last_saved = progress.step if self.checkpoint is not None else -1
+        try:
+            if progress.step == 0:
+                self.validate(0)
+            stream = batch_stream(self.acc, self.train_loader, self.sampler, progress)
+            t_last, samples_since, self.paused_s = time.perf_counter(), 0, 0.0
+            while progress.step < self.max_steps:
+                losses, step_ids, grad_norm = self.optimizer_step(stream, averages)
+                samples_since += self.global_batch
+                step = progress.step
+                log_every = cfg.run.log_every
+                if log_every and (step % log_every == 0 or step == self.max_steps) or cfg.run.log_sample_ids:
+                    values = self.log_line(losses, step_ids, grad_norm, averages, samples_since, t_last)
+                    bar.set_postfix(loss=f"{values['loss']:.4f}", samples_s=f"{values['samples_per_s']:.1f}")
+                    t_last, samples_since, self.paused_s = time.perf_counter(), 0, 0.0
+                bar.update(1)
+                last_saved = self.between_steps(step, last_saved)
+            self.finish(last_saved)
+        except BaseException as e:
+            self.logger.log(progress.step, "error", {"error": f"{type(e).__name__}: {e}"})
+            raise
+        finally:
+            bar.close()
+            self.logger.close()
+        self.result.steps = progress.step
+        return self.result
 
-        # The end: a final checkpoint (to extend the run later), validation, then the policy directory.
-        if last_saved != progress.step:
-            checkpoint_now(progress.step)
-        validate(progress.step)
-        if main:
-            accelerator.unwrap_model(model).save_pretrained(
-                result.policy_dir, metadata={"training_seed": cfg.seed, "training_steps": progress.step})
-            accelerator.print(f"[finetune] policy saved to {result.policy_dir}")
-        accelerator.wait_for_everyone()
-    except BaseException as e:
-        logger.log(progress.step, "error", {"error": f"{type(e).__name__}: {e}"})
-        raise
-    finally:
-        bar.close()
-        logger.close()
-    result.steps = progress.step
-    return result
+    def between_steps(self, step: int, last_saved: int) -> int:
+        """Intermediate checkpoint and validation, then the callbacks; returns the last saved step."""
+        run = self.cfg.run
+        if run.save_every and step % run.save_every == 0 and step < self.max_steps:
+            self.save(step)
+            last_saved = step
+        if run.eval_every and step % run.eval_every == 0 and step < self.max_steps:
+            self.validate(step)
+        for cb in self.callbacks:
+            cb(step)
+        return last_saved
+
+    def finish(self, last_saved: int) -> None:
+        """The end: a final checkpoint (to extend the run later), validation, then the policy directory."""
+        step = self.progress.step
+        if last_saved != step:
+            self.save(step)
+        self.validate(step)
+        if self.main:
+            self.acc.unwrap_model(self.model).save_pretrained(
+                self.result.policy_dir, metadata={"training_seed": self.cfg.seed, "training_steps": step})
+            self.acc.print(f"[finetune] policy saved to {self.result.policy_dir}")
+        self.acc.wait_for_everyone()
 
 
 def summarize(result: TrainResult) -> str:
