@@ -1,4 +1,5 @@
-# The out-of-the-box run: `accelerate launch scripts/finetune.py --head lie` (or `python scripts/finetune.py ...`).
+# The out-of-the-box run: `accelerate launch --config_file configs/accelerate/local.yaml scripts/finetune.py --head lie`
+# (or `python scripts/finetune.py ...`).
 # Tiny random-init backbone with LoRA, the synthetic demo dataset (built at data.data_dir on first use), CPU,
 # a few hundred steps in a few minutes on a 2-core machine. Every field can be overridden: `--set optim.lr=1e-3`
 # or a positional `optim.lr=1e-3`. `--head` picks the head; `heads.<name>` below tunes that head for this run.

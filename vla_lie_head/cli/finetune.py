@@ -28,7 +28,7 @@ from vla_lie_head.training.checkpoint import CheckpointError
 from vla_lie_head.utils.config import flag_override
 
 from .common import add_set_option, error_text, is_first_process
-from .launch import refuse_quietly
+from .launch import end_launch_quietly
 
 DEFAULT_HEAD = "lie"  # the bare run's head (configs/default.yaml names no head)
 EXPECTED_ERRORS = (FileExistsError, FileNotFoundError, KeyError, ValueError, CheckpointError)
@@ -94,15 +94,16 @@ def _run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Configuration and input problems: one line and exit 2 (the run directory untouched); a diverged
     loss: one line and exit 1. In a multi-process launch every rank meets the same refusal; rank 0 says
-    it, and the launch ends without torchrun's failure report (``launch.refuse_quietly``)."""
+    it, and a launch ends without the launcher's traceback (``launch.end_launch_quietly``)."""
     args = parse_args(argv)
     try:
         return _run(args)
     except EXPECTED_ERRORS as err:
         if is_first_process():
             print(f"finetune: error: {error_text(err)}", file=sys.stderr)
-        refuse_quietly()
+        end_launch_quietly(2)
         return 2
     except FloatingPointError as err:  # the training diverged
         print(f"finetune: error: {error_text(err)}", file=sys.stderr)
+        end_launch_quietly(1)
         return 1

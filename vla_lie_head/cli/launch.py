@@ -1,11 +1,18 @@
-"""Ending a multi-process ``accelerate launch`` on a refusal without torchrun's failure report.
+"""Ending an ``accelerate launch`` on a refusal without the launcher's traceback.
 
-Every rank of a launch meets the same refusal (a used or locked run directory, a bad config) and rank 0
-has printed it in one line. Exiting non-zero would make torchrun print ~40 lines (a traceback of the
-launcher and a failure table) under that line. Instead the other ranks exit cleanly, and rank 0, once
-they are gone, asks the launcher to stop with SIGTERM: torchrun then shuts down without a traceback and
-``accelerate launch`` exits with 143 (128 + SIGTERM). What remains is torchrun's own one-line notice
-that it received the signal.
+The command has printed its one-line reason (a used or locked run directory, a bad config, a diverged
+loss); exiting non-zero would make the launcher add its own report under it: ~10 lines of
+``CalledProcessError`` traceback for one process, ~40 lines of torchrun failure table and traceback for
+several. Both launchers stop quietly on SIGTERM instead (``accelerate launch`` then exits with 143 =
+128 + SIGTERM), so under a launcher the command ends that way:
+
+* one process (accelerate's simple launcher): SIGTERM to the launcher, which ends this process;
+* several (torchrun): every rank meets the same refusal; ranks other than 0 exit cleanly, and rank 0,
+  once they are gone, sends SIGTERM to torchrun. torchrun still logs two lines (that it received the
+  signal, and that it passes it on to rank 0, which cannot exit first: torchrun would count that exit
+  as the failure it reports).
+
+Outside a launcher (``python scripts/finetune.py``, ``vla-finetune``) nothing changes: exit code 2 (or 1).
 """
 
 from __future__ import annotations
@@ -18,12 +25,31 @@ import time
 SIBLING_WAIT_S = 10.0
 
 
-def _under_torchrun() -> bool:
-    return "TORCHELASTIC_RUN_ID" in os.environ and int(os.environ.get("LOCAL_WORLD_SIZE", "1")) > 1
+def _launcher() -> str | None:
+    """``"torchrun"``, ``"accelerate"`` (its one-process launcher) or ``None`` (not launched)."""
+    if "TORCHELASTIC_RUN_ID" in os.environ:
+        return "torchrun"
+    if "ACCELERATE_USE_CPU" not in os.environ:  # set by `accelerate launch` for the process it starts
+        return None
+    try:
+        with open(f"/proc/{os.getppid()}/cmdline", "rb") as fh:
+            parent = fh.read().split(b"\0")
+    except OSError:
+        return None
+    is_accelerate = any(os.path.basename(a) == b"accelerate" for a in parent) and b"launch" in parent
+    return "accelerate" if is_accelerate else None
+
+
+def _exited(pid: str, state: str) -> bool:
+    """A zombie whose threads are all gone (until then the launcher would still count it as running)."""
+    try:
+        return state == "Z" and len(os.listdir(f"/proc/{pid}/task")) <= 1
+    except OSError:
+        return True
 
 
 def _live_siblings(parent: int, me: int) -> list[int]:
-    """The launcher's other children that are still running (not yet exited, zombies excluded)."""
+    """The launcher's other children that are still running."""
     out = []
     for entry in os.listdir("/proc"):
         if not entry.isdigit() or int(entry) == me:
@@ -33,23 +59,25 @@ def _live_siblings(parent: int, me: int) -> list[int]:
                 fields = fh.read().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if int(fields[1]) == parent and fields[0] != "Z":
+        if int(fields[1]) == parent and not _exited(entry, fields[0]):
             out.append(int(entry))
     return out
 
 
-def refuse_quietly() -> None:
-    """Under a multi-process torchrun launch, end this rank as described above; elsewhere do nothing."""
-    if not _under_torchrun() or not os.path.isdir("/proc"):
+def end_launch_quietly(code: int) -> None:
+    """Under ``accelerate launch``, end this process as described above; elsewhere return at once."""
+    launcher = _launcher() if os.path.isdir("/proc") else None
+    if launcher is None:
         return
     sys.stdout.flush()
     sys.stderr.flush()
-    if os.environ.get("LOCAL_RANK", "0") != "0":
-        os._exit(0)
-    parent, me = os.getppid(), os.getpid()
-    deadline = time.monotonic() + SIBLING_WAIT_S
-    while _live_siblings(parent, me) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    parent = os.getppid()
+    if launcher == "torchrun":
+        if os.environ.get("LOCAL_RANK", "0") != "0":
+            os._exit(0)
+        deadline = time.monotonic() + SIBLING_WAIT_S
+        while _live_siblings(parent, os.getpid()) and time.monotonic() < deadline:
+            time.sleep(0.05)
     os.kill(parent, signal.SIGTERM)
     time.sleep(SIBLING_WAIT_S)  # the launcher ends this process as it shuts down
-    os._exit(2)
+    os._exit(code)
