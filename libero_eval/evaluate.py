@@ -90,6 +90,24 @@ def _warn_if_other_dataset(lp: LoadedPolicy, suites: list[str]) -> None:
                         "rate near 0%% (the synthetic demo dataset says nothing about LIBERO)", lp.policy_id, name, base)
 
 
+def _jobs_to_run(cfg: EvalJobConfig, lp: LoadedPolicy, all_specs: list, done: dict, out: Path,
+                 videos: tuple[int, set]) -> list[Job]:
+    """The episodes of ``lp`` not yet recorded (or recorded as crashes, with ``retry_crashed``), with the
+    video path of those selected for a video (first eval seed only)."""
+    first_n, pairs = videos
+    jobs = []
+    for spec, task in all_specs:
+        old = done.get((lp.policy_id, spec.eval_seed, spec.suite, spec.task_id, spec.trial))
+        if old is not None and not (cfg.retry_crashed and is_crash(old)):
+            continue
+        video = None
+        if spec.eval_seed == cfg.seeds[0] and (spec.trial < first_n or (spec.task_id, spec.trial) in pairs):
+            name = f"{spec.suite}-task{spec.task_id:02d}-seed{spec.eval_seed}-trial{spec.trial:02d}.mp4"
+            video = str(out / "videos" / lp.policy_id / name)
+        jobs.append(Job(spec, task, video))
+    return jobs
+
+
 def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     """Run (or resume) every policy of ``cfg``; returns paths and run statistics."""
     if not cfg.policies:
@@ -118,16 +136,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
                 if check_tasks is not None:  # a policy that knows only some tasks refuses the others up front
                     check_tasks([t.name for t in tasks])
                 _warn_if_other_dataset(lp, cfg.suites)
-                jobs = []
-                for spec, task in all_specs:
-                    key = (lp.policy_id, spec.eval_seed, spec.suite, spec.task_id, spec.trial)
-                    old = done.get(key)
-                    if old is not None and not (cfg.retry_crashed and is_crash(old)):
-                        continue
-                    video = None
-                    if spec.eval_seed == cfg.seeds[0] and (spec.trial < first_n or (spec.task_id, spec.trial) in pairs):
-                        video = str(out / "videos" / lp.policy_id / f"{spec.suite}-task{spec.task_id:02d}-seed{spec.eval_seed}-trial{spec.trial:02d}.mp4")
-                    jobs.append(Job(spec, task, video))
+                jobs = _jobs_to_run(cfg, lp, all_specs, done, out, (first_n, pairs))
                 skipped = len(all_specs) - len(jobs)
                 log.info("policy %s: %d episodes to run, %d already recorded (%s)", lp.policy_id, len(jobs), skipped, path)
                 if not jobs:

@@ -5,7 +5,19 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def gen():
+    return _generator()
+
+
+@pytest.fixture(scope="module")
+def page(gen) -> str:
+    return gen.render()
 
 
 def _generator():
@@ -15,15 +27,13 @@ def _generator():
     return mod
 
 
-def test_the_committed_page_is_what_the_code_generates():
-    gen = _generator()
-    assert (ROOT / "docs" / "architecture.md").read_text() == gen.render(), \
+def test_the_committed_page_is_what_the_code_generates(page):
+    assert (ROOT / "docs" / "architecture.md").read_text() == page, \
         "docs/architecture.md is stale: run python scripts/gen_architecture.py"
 
 
-def test_the_page_shows_real_signatures_and_the_backbone_has_no_cycle():
-    gen = _generator()
-    text = gen.render()
+def test_the_page_shows_real_signatures_and_the_backbone_has_no_cycle(gen, page):
+    text = page
     # a signature as the code has it, a dataclass's fields, a first docstring line
     assert "* `build_backbone(cfg: BackboneConfig | dict, *, device: str | torch.device | None=None) -> VLABackbone`" in text
     assert "`policy_batching: str = 'per_sample'`" in text
@@ -35,8 +45,7 @@ def test_the_page_shows_real_signatures_and_the_backbone_has_no_cycle():
     assert not any("vla_lie_head.backbone.build" in c for c in gen.cycles(graph))
 
 
-def test_check_mode_reports_a_stale_page(tmp_path, monkeypatch, capsys):
-    gen = _generator()
+def test_check_mode_reports_a_stale_page(gen, tmp_path, monkeypatch, capsys):
     stale = tmp_path / "architecture.md"
     stale.write_text("# old\n")
     monkeypatch.setattr(gen, "OUT", stale)
