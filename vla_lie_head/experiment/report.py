@@ -15,6 +15,7 @@ import numpy as np
 from vla_lie_head.analysis.metrics import compare_over_seeds, mean_and_spread
 
 from .plan import ExperimentPlan
+from .report_text import analysis_paragraphs
 
 PAIRS = (("lie", "euclidean"), ("euclidean", "l1"), ("lie", "l1"))
 SCALARS = {  # name -> (path in a run's JSON, lower is better?)
@@ -248,8 +249,6 @@ def _plot_frame(fig, frame: dict) -> None:
 
 def _paragraphs(agg: dict, frame: dict | None) -> str:
     """One paragraph per analysis; the data-dependent sentences are computed, the caveats fixed."""
-    from .report_text import analysis_paragraphs
-
     return analysis_paragraphs(agg, frame)
 
 

@@ -16,6 +16,8 @@ from typing import Any
 
 import yaml
 
+from vla_lie_head.data.dataset import LiberoDataConfig
+from vla_lie_head.heads import HEAD_CONFIGS, HEADS, head_config_from_dict
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml, to_dict
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "default.yaml"
@@ -95,7 +97,8 @@ class RunConfig:
 
 
 def _policy_config_cls():
-    # Imported lazily: the policy pulls in the backbone (transformers, timm), which the CLI's --help does not need.
+    # Imported when a config is built, not with this module: vla_lie_head.policy loads the backbone
+    # (transformers, timm: seconds), which the commands' --help does not need.
     from vla_lie_head.policy import PolicyConfig
 
     return PolicyConfig
@@ -151,21 +154,15 @@ class TrainConfig:
 
 
 def _data_config_cls():
-    from vla_lie_head.data.dataset import LiberoDataConfig
-
     return LiberoDataConfig
 
 
 def registered_heads() -> list[str]:
-    from vla_lie_head.heads import HEADS
-
     return sorted(HEADS)
 
 
 def default_head_config(name: str) -> dict[str, Any]:
     """The registered default config of head ``name`` as a plain dict (with its ``name``)."""
-    from vla_lie_head.heads import head_config_from_dict
-
     if name not in registered_heads():
         raise KeyError(f"--head {name!r}: unknown head; registered heads are {registered_heads()}")
     cfg = head_config_from_dict({"name": name})
@@ -237,8 +234,6 @@ def _coerce_floats(data: Any, cls: type) -> None:
 
 
 def _coerce_config_numbers(data: dict[str, Any]) -> None:
-    from vla_lie_head.heads import HEAD_CONFIGS
-
     sections = {"policy": _policy_config_cls(), "data": _data_config_cls(), "loader": LoaderConfig,
                 "optim": OptimConfig, "run": RunConfig}
     for name, cls in sections.items():
@@ -276,8 +271,6 @@ def build_train_config(
         cfg = from_dict(TrainConfig, data, f"{path}", _root=source)
     except TypeError as e:  # a dataclass got a wrongly typed or nested value
         raise ValueError(f"{path}: invalid config ({e})") from e
-    from vla_lie_head.heads import head_config_from_dict
-
     head_config_from_dict(cfg.policy.head, "policy.head")  # the head's fields are checked now, not at build time
     return cfg
 

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from vla_lie_head.data import ensure_demo_dataset
 from vla_lie_head.data.dataset import LiberoDataConfig, LiberoDataset
 from vla_lie_head.data.dataset import build_datasets as _build_datasets
 from vla_lie_head.data.loader import make_dataloader
@@ -47,8 +48,6 @@ def ensure_data(cfg: TrainConfig, say: Callable[[str], None] = print) -> Path:
         raise FileNotFoundError(
             f"data.data_dir={root}: no *.hdf5 demonstration files (and loader.make_demo_if_missing is false)"
         )
-    from vla_lie_head.data import ensure_demo_dataset
-
     say(f"[finetune] data.data_dir={root} holds no demonstrations: generating the synthetic demo dataset "
         f"(SE(3) reaching tasks in LIBERO's file schema, not LIBERO) at {root.resolve()} ...")
     ensure_demo_dataset(root)
