@@ -18,6 +18,7 @@ listed too.
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import re
@@ -60,7 +61,8 @@ def observation(rng: np.random.Generator, seed: int, side: int) -> dict:
 
 
 class ServerProcess:
-    """``scripts/serve_policy.py`` in its own process; ``url`` read from its ready line."""
+    """``scripts/serve_policy.py`` in its own process; ``url`` read from its ready line, its final counters
+    (batches, items, why each batch closed) from its ``stopped:`` line."""
 
     def __init__(self, *args: str):
         cmd = [sys.executable, str(ROOT / "scripts" / "serve_policy.py"), *args, "--port", "0"]
@@ -73,11 +75,21 @@ class ServerProcess:
                 break
         else:
             raise RuntimeError(f"the server exited with code {self.proc.wait()} before it was ready")
-        threading.Thread(target=lambda: [None for _ in self.proc.stderr], daemon=True).start()  # keep draining
+        self.final: dict = {}
+        self._drain = threading.Thread(target=self._read, daemon=True)
+        self._drain.start()
 
-    def stop(self) -> None:
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            found = re.search(r"stopped: (\{.*\})", line)
+            if found:
+                self.final = ast.literal_eval(found.group(1))
+
+    def stop(self) -> dict:
         os.killpg(self.proc.pid, signal.SIGTERM)
         self.proc.wait(60)
+        self._drain.join(10)
+        return self.final
 
 
 class _ProjectClient:
@@ -186,7 +198,8 @@ def bench_head(head: str, a: argparse.Namespace, client_cls) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         policy.save_pretrained(Path(tmp) / "policy")
         server = ServerProcess(str(Path(tmp) / "policy"), "--max-batch", str(a.max_batch),
-                               "--max-wait-ms", str(a.max_wait_ms))
+                               "--max-wait-ms", str(a.max_wait_ms), "--torch-threads", str(torch.get_num_threads()))
+        load_before = os.getloadavg()
         try:
             for _ in range(a.repeats):
                 r = {"in_process": {b: in_process(policy, obs, b, a.calls) for b in (1, a.max_batch)},
@@ -199,8 +212,11 @@ def bench_head(head: str, a: argparse.Namespace, client_cls) -> dict:
                 hi["cpu_ms_per_chunk"] = (hi["cpu_ms_per_chunk"] + again["cpu_ms_per_chunk"]) / 2
                 rounds.append(r)
         finally:
-            server.stop()
-    return summarize(rounds, a)
+            counters = server.stop()
+    out = summarize(rounds, a)
+    out["server_counters"] = counters  # over all rounds, warm-up requests included
+    out["load_average_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
+    return out
 
 
 def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
@@ -241,6 +257,7 @@ def main() -> None:
     p.add_argument("--image-size", type=int, default=256, help="camera side the clients send (LIBERO: 256)")
     p.add_argument("--max-batch", type=int, default=16)
     p.add_argument("--max-wait-ms", type=float, default=10.0, help="the server's default")
+    p.add_argument("--out", type=Path, help="also write the JSON here (e.g. results/bench/serve.json)")
     a = p.parse_args()
     torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
     client_cls, client_name = _client_class()
@@ -248,8 +265,13 @@ def main() -> None:
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
            "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "targets": {
                "server_vs_in_process_batch": ">= 0.8", "overhead_beyond_model_ms": "< 5"},
+           "load_average_1min_at_start": os.getloadavg()[0],
            "heads": {h: bench_head(h, a, client_cls) for h in a.heads}}
-    print(json.dumps(out, indent=2))
+    text = json.dumps(out, indent=2)
+    print(text)
+    if a.out is not None:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(text + "\n")
 
 
 if __name__ == "__main__":

@@ -1,12 +1,23 @@
 """Gathers concurrent requests into one ``predict_action_chunk`` call (asyncio side, one model thread).
 
-A batch goes to the model as soon as it is full (``max_batch`` items), or no open connection could
-add to it (every client is already waiting: waiting longer gains nothing), or the first item has
-waited ``max_wait_s``. Each item keeps its own noise seed, so a batched chunk equals the unbatched one
-as far as the policy's per-sample generators make it so. The model runs in one worker thread while
-the event loop keeps reading the next requests; a request whose client went away before its batch
-started is dropped from the queue. If a batch raises, its items are retried one by one, so one bad
-item fails only its own request.
+When is a batch closed? As soon as it is full (``max_batch`` items); or no open connection could add
+to it (every connection already has a request queued or in the model: openpi's protocol is one
+request, one reply, so waiting longer gains nothing); or ``max_wait_s`` has passed since the batch
+could first have started: since its oldest request if the model was free then, else since the model
+became free. The last clause is what keeps batches full under load. Counted from the oldest request
+alone, the requests that queued while the model ran are already "late" when it frees and go at once
+as a partial batch, while the clients of the batch just answered are a few ms from sending again; N
+closed-loop clients then settle into two alternating half batches for good (measured: 16 clients,
+batches of 8 + 8, the l1 policy at 0.4 of its in-process batch-16 throughput). Counted from the
+moment the model frees, a request is never delayed more than ``max_wait_s`` beyond what the busy
+model forces anyway, and those clients rejoin: one batch of 16.
+
+Each item keeps its own noise seed, so a batched chunk equals the unbatched one as far as the
+policy's per-sample generators make it so. The model runs in one worker thread; the event loop keeps
+reading, decoding and checking the next requests meanwhile (that work is done once per request in
+``schema.parse_request``; the images are copied only once, into the batch array, in the model
+thread). A request whose client went away before its batch started is dropped from the queue. If a
+batch raises, its items are retried one by one, so one bad item fails only its own request.
 """
 
 from __future__ import annotations
@@ -17,7 +28,7 @@ import time
 from collections import Counter, deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Hashable
 
 import numpy as np
 
@@ -33,6 +44,7 @@ class Pending:
 
     items: list[Item]
     future: asyncio.Future
+    owner: Hashable = None  # the connection: it sends nothing new until this is answered
     arrived: float = field(default_factory=time.perf_counter)
     outputs: list[np.ndarray | None] = field(default_factory=list)
     error: str | None = None
@@ -40,6 +52,7 @@ class Pending:
     started: float | None = None
     infer_s: float = 0.0
     batch_size: int = 0
+    released: bool = False  # no longer counted as its connection's outstanding request
 
     def __post_init__(self) -> None:
         self.outputs = [None] * len(self.items)
@@ -47,39 +60,121 @@ class Pending:
 
 
 class Batcher:
-    def __init__(self, policy: Any, max_batch: int, max_wait_s: float, can_grow: Callable[[], bool]):
+    """``submit`` from connection handlers, ``run`` as one task; ``open_connections`` counts the clients
+    that could still send (the server's open connections)."""
+
+    def __init__(self, policy: Any, max_batch: int, max_wait_s: float, open_connections: Callable[[], int]):
         if max_batch < 1 or max_wait_s < 0:
             raise ValueError(f"batcher: need max_batch >= 1 and max_wait >= 0, got {max_batch}, {max_wait_s}")
-        self.policy, self.max_batch, self.max_wait_s, self.can_grow = policy, max_batch, max_wait_s, can_grow
+        self.policy, self.max_batch, self.max_wait_s = policy, max_batch, max_wait_s
+        self.open_connections = open_connections
         self.queue: deque[tuple[Pending, int]] = deque()
         self.stats: Counter = Counter()
+        self._owners: Counter = Counter()  # connections with a request queued or in the model
         self._event = asyncio.Event()
         self._closing = False
+        self._model_free_at = time.perf_counter()
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="policy")
 
-    def submit(self, items: list[Item]) -> Pending:
-        p = Pending(items, asyncio.get_running_loop().create_future())
+    # ------------------------------------------------------------------ the connection side
+    def submit(self, items: list[Item], owner: Hashable = None) -> Pending:
+        p = Pending(items, asyncio.get_running_loop().create_future(), owner)
         self.queue.extend((p, i) for i in range(len(items)))
+        self._owners[owner] += 1
         self.stats["requests"] += 1
         self._event.set()
         return p
 
     def cancel(self, p: Pending) -> None:
         """The client went away: its queued items are skipped; a running batch finishes regardless."""
-        p.cancelled = True
+        if not p.cancelled and not p.future.done():
+            p.cancelled = True
+            self._release(p)
+        self._event.set()
+
+    def notify(self) -> None:
+        """A connection opened or closed: a waiting batch may now be complete."""
         self._event.set()
 
     def close(self) -> None:
-        """Finish what is queued, then ``run`` returns."""
+        """Finish what is queued (without waiting for more), then ``run`` returns."""
         self._closing = True
         self._event.set()
 
+    def _release(self, p: Pending) -> None:
+        if p.released:
+            return
+        p.released = True
+        self._owners[p.owner] -= 1
+        if self._owners[p.owner] <= 0:
+            del self._owners[p.owner]
+
+    # ------------------------------------------------------------------ the batching loop
     def _live(self) -> int:
         """Queued items whose client is still there; drops (and counts) the others."""
-        before = len(self.queue)
-        self.queue = deque((p, i) for p, i in self.queue if not p.cancelled)
-        self.stats["cancelled_items_skipped"] += before - len(self.queue)
+        if any(p.cancelled for p, _ in self.queue):
+            before = len(self.queue)
+            self.queue = deque((p, i) for p, i in self.queue if not p.cancelled)
+            self.stats["cancelled_items_skipped"] += before - len(self.queue)
         return len(self.queue)
+
+    def _could_grow(self) -> bool:
+        """Some open connection has no request queued or running, so it may send one."""
+        return self.open_connections() > len(self._owners)
+
+    async def _wait(self, seconds: float | None) -> bool:
+        """Until something changes (True) or ``seconds`` pass (False)."""
+        self._event.clear()
+        if seconds is None:
+            await self._event.wait()
+            return True
+        try:
+            await asyncio.wait_for(self._event.wait(), seconds)
+            return True
+        except (TimeoutError, asyncio.TimeoutError):
+            return False
+
+    async def _gather(self) -> str:
+        """Wait, within the deadline, until the batch is full or nobody else could join; says why it closed."""
+        deadline = max(self.queue[0][0].arrived, self._model_free_at) + self.max_wait_s
+        while True:
+            n = self._live()
+            if n == 0:
+                return "empty"
+            if n >= self.max_batch:
+                return "full"
+            if self._closing:
+                return "closing"
+            if not self._could_grow():
+                return "all_waiting"
+            left = deadline - time.perf_counter()
+            if left <= 0 or not await self._wait(left):
+                return "max_wait"
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            while True:
+                if not self._live():
+                    if self._closing:
+                        return
+                    await self._wait(None)
+                    continue
+                why = await self._gather()
+                batch = self._take()
+                if not batch:
+                    continue
+                self.stats[f"closed_{why}"] += 1
+                t0 = time.perf_counter()
+                for p, _ in batch:
+                    p.started = p.started or t0
+                try:
+                    results = await loop.run_in_executor(self._executor, self._compute, [p.items[i] for p, i in batch])
+                finally:
+                    self._model_free_at = time.perf_counter()
+                self._deliver(batch, results, self._model_free_at - t0)
+        finally:
+            self._executor.shutdown(wait=False)
 
     def _take(self) -> list[tuple[Pending, int]]:
         """Up to ``max_batch`` live items whose images stack with the oldest one's, in arrival order."""
@@ -97,34 +192,7 @@ class Batcher:
         self.queue = rest
         return batch
 
-    async def run(self) -> None:
-        loop = asyncio.get_running_loop()
-        while True:
-            if not self._live():
-                if self._closing:
-                    self._executor.shutdown(wait=True)
-                    return
-                self._event.clear()
-                await self._event.wait()
-                continue
-            deadline = self.queue[0][0].arrived + self.max_wait_s
-            while 0 < self._live() < self.max_batch and not self._closing and self.can_grow():
-                left = deadline - time.perf_counter()
-                if left <= 0:
-                    break
-                self._event.clear()
-                try:
-                    await asyncio.wait_for(self._event.wait(), left)
-                except TimeoutError:
-                    break
-            batch = self._take()
-            if batch:
-                t0 = time.perf_counter()
-                for p, _ in batch:
-                    p.started = p.started or t0
-                results = await loop.run_in_executor(self._executor, self._compute, [p.items[i] for p, i in batch])
-                self._deliver(batch, results, time.perf_counter() - t0)
-
+    # ------------------------------------------------------------------ the model thread
     def _compute(self, items: list[Item]) -> list[np.ndarray | Exception]:
         """In the model thread: one call for the whole batch; one call per item if the batch fails."""
         try:
@@ -145,8 +213,11 @@ class Batcher:
 
     def _call(self, items: list[Item]) -> np.ndarray:
         log.debug("batch of %d started", len(items))
+        images = np.empty((len(items), *items[0].group_key), dtype=np.uint8)
+        for j, it in enumerate(items):  # the only copy of the request's pixels (flips happen here too)
+            images[j, 0], images[j, 1] = it.image, it.wrist
         batch = {
-            "images": np.stack([it.images for it in items]),
+            "images": images,
             "proprio": np.stack([it.proprio for it in items]),
             "instruction": [it.instruction for it in items],
             "noise_seed": [it.noise_seed for it in items],
@@ -156,6 +227,7 @@ class Batcher:
         self.stats["items"] += len(items)
         return chunks.astype(np.float32)
 
+    # ------------------------------------------------------------------ back on the event loop
     def _deliver(self, batch: list[tuple[Pending, int]], results: list, seconds: float) -> None:
         for (p, i), res in zip(batch, results):
             p.infer_s, p.batch_size = max(p.infer_s, seconds), max(p.batch_size, len(batch))
@@ -165,4 +237,5 @@ class Batcher:
                 p.outputs[i] = res
             p.remaining -= 1
             if p.remaining == 0 and not p.future.done():
+                self._release(p)
                 p.future.set_result(None)

@@ -38,6 +38,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default loopback; 0.0.0.0 for all)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (0: any free port, printed on start)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--torch-threads", type=int, help="the model's intra-op CPU threads (default: the CPUs this "
+                   "process may use minus one, at least 1: one is left to the event loop that reads requests)")
     p.add_argument("--max-batch", type=int, default=16, help="most observations in one model call")
     p.add_argument("--max-wait-ms", type=float, default=10.0, help="longest a request waits for others to join")
     p.add_argument("--max-message-mb", type=float, default=32.0, help="larger frames are refused (close code 1009)")
@@ -74,29 +76,77 @@ def build_server(lp: LoadedPolicy, config: ServerConfig) -> PolicyServer:
     return PolicyServer(lp.policy, labels_of(lp), config, chunk_size=chunk)
 
 
+class _Stop:
+    """SIGTERM/SIGINT while the policy loads (before the event loop installs its own handlers, which
+    asyncio removes again when the loop closes): remembered, and then nothing is served; any later
+    signal outside the loop goes to ``request_stop`` (harmless once ``serve`` has returned)."""
+
+    def __init__(self) -> None:
+        self.requested, self.server = False, None
+
+    def __call__(self, signum: int, frame: Any = None) -> None:
+        self.requested = True
+        log.info("received %s", signal.Signals(signum).name)
+        if self.server is not None:
+            self.server.request_stop()
+
+
+def _torch_threads(requested: int | None) -> int | None:
+    """Set the model's CPU threads deliberately (torch's default takes every core, then its threads and the
+    event loop fight over them); None when torch is not loaded (the baselines need none)."""
+    if "torch" not in sys.modules:
+        return None
+    import torch
+
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = requested if requested is not None else max(1, cpus - 1)
+    if n < 1:
+        raise ValueError(f"--torch-threads: expected >= 1, got {n}")
+    torch.set_num_threads(n)
+    return n
+
+
 async def _run(server: PolicyServer) -> None:
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT):
+    for sig in (signal.SIGTERM, signal.SIGINT):  # the loop's handlers wake its selector from any thread
         loop.add_signal_handler(sig, server.request_stop)
     await server.serve(ready=lambda port: print(f"vla-serve: ready on ws://{server.config.host}:{port}",
                                                 file=sys.stderr, flush=True))
 
 
 def main(argv: list[str] | None = None) -> int:
-    a = parse_args(argv)
+    stop = _Stop()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _main(parse_args(argv), stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _main(a: argparse.Namespace, stop: _Stop) -> int:
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
     try:
         config = ServerConfig(host=a.host, port=a.port, max_batch=a.max_batch, max_wait_ms=a.max_wait_ms,
                               max_message_bytes=int(a.max_message_mb * 2**20), token=_token(a), seed=a.seed)
+        log.info("loading the policy %s (SIGTERM now: exit without serving)", a.policy)
         lp = load_policy(a.policy, a.device, a.name, a.group, a.training_seed)
+        threads = _torch_threads(a.torch_threads)
     except (ValueError, KeyError, FileNotFoundError, TypeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if config.host not in ("127.0.0.1", "localhost", "::1") and config.token is None:
         log.warning("serving on %s without a token: anyone who reaches this port can use the policy", config.host)
-    asyncio.run(_run(build_server(lp, config)))
+    if threads is not None:
+        log.info("torch intra-op threads: %d", threads)
+    server = build_server(lp, config)
+    stop.server = server
+    if stop.requested:  # stopped while the policy was loading: nothing was received, nothing to finish
+        log.info("stopped before serving")
+        return 0
+    asyncio.run(_run(server))
     return 0
 
 

@@ -45,17 +45,19 @@ class RequestError(ValueError):
 
 @dataclass
 class Item:
-    """One observation, checked and in the policy's form."""
+    """One observation, checked and in the policy's form. The images are views of the received
+    message (turned upright by striding, not copied): the batcher copies them once, into the batch."""
 
-    images: np.ndarray  # uint8 (2, H, W, 3) upright [third-person, wrist]
+    image: np.ndarray  # uint8 (H, W, 3) upright third-person camera
+    wrist: np.ndarray  # uint8 (H, W, 3) upright wrist camera
     proprio: np.ndarray  # float32 (8,)
     instruction: str
     noise_seed: int
 
     @property
     def group_key(self) -> tuple:
-        """Items batch together only when their images stack."""
-        return tuple(self.images.shape)
+        """Items batch together only when their images stack: the shape of their (2, H, W, 3) pair."""
+        return (2, *self.image.shape)
 
 
 def metadata(labels: dict[str, Any], chunk_size: int, limits: dict[str, Any], token_required: bool) -> dict[str, Any]:
@@ -150,10 +152,8 @@ def parse_request(msg: Any, draw_seed) -> tuple[list[Item], bool]:
     if orientation not in ORIENTATIONS:
         raise RequestError(f"{ORIENTATION_KEY!r}: expected one of {list(ORIENTATIONS)}, got {orientation!r}")
     seeds = _seeds(msg.get(SEED_KEY), len(prompts), batched, draw_seed)
-    both = np.stack([image, wrist], axis=-4)  # (..., 2, H, W, 3)
-    if orientation == "libero_raw":
-        both = both[..., ::-1, ::-1, :]
-    both = np.ascontiguousarray(both)
+    if orientation == "libero_raw":  # a view: the batcher's one copy turns them upright
+        image, wrist = image[..., ::-1, ::-1, :], wrist[..., ::-1, ::-1, :]
     if not batched:
-        return [Item(both, state, prompts[0], seeds[0])], False
-    return [Item(both[i], state[i], prompts[i], seeds[i]) for i in range(len(prompts))], True
+        return [Item(image, wrist, state, prompts[0], seeds[0])], False
+    return [Item(image[i], wrist[i], state[i], prompts[i], seeds[i]) for i in range(len(prompts))], True

@@ -5,8 +5,9 @@ msgpack observation with a binary msgpack reply holding ``actions``. A refused r
 bytes, a missing key, a wrong shape or dtype, NaN) is answered with a text frame ``error: ...``
 (what ``openpi_client`` raises as an error) and the connection stays open; a frame over
 ``max_message_bytes`` is closed by the websocket layer with code 1009. Only this client is affected.
-SIGTERM/SIGINT (``request_stop``): stop accepting, answer every request already received (the batch
-in flight included), then close the connections with 1001 and return.
+SIGTERM/SIGINT (``request_stop``, safe from any thread or signal handler, and remembered if it comes
+before ``serve`` has started): stop accepting, answer every request already received (the batch in
+flight included), then close the connections with 1001 and return.
 """
 
 from __future__ import annotations
@@ -59,10 +60,11 @@ class PolicyServer:
         limits = {"max_message_bytes": config.max_message_bytes, "max_batch": config.max_batch,
                   "max_wait_ms": config.max_wait_ms}
         self.metadata = metadata(labels, chunk_size, limits, config.token is not None)
-        self._busy: dict[ServerConnection, bool] = {}
+        self._busy: dict[ServerConnection, bool] = {}  # open connections: True from a message to its reply
         self._rng = np.random.default_rng(config.seed)
         self._stop: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop_requested = False
         self.stopping = False
         self.port: int | None = None
         self.batcher: Batcher | None = None
@@ -71,9 +73,15 @@ class PolicyServer:
 
     # ------------------------------------------------------------------ lifecycle
     def request_stop(self) -> None:
-        """Thread- and signal-safe: finish what was received, then exit ``serve``."""
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
+        """Thread- and signal-safe: finish what was received, then exit ``serve``. A request that comes
+        before ``serve`` has its loop is remembered (``serve`` then stops as soon as it is up)."""
+        self._stop_requested = True
+        loop, stop = self._loop, self._stop
+        if loop is not None and stop is not None:
+            try:
+                loop.call_soon_threadsafe(stop.set)
+            except RuntimeError:  # the loop has already closed: serve has returned
+                pass
 
     def stats(self) -> dict[str, int]:
         out = dict(self.counts)
@@ -82,9 +90,12 @@ class PolicyServer:
         return out
 
     async def serve(self, ready: Callable[[int], None] | None = None) -> None:
-        self._loop, self._stop = asyncio.get_running_loop(), asyncio.Event()
+        self._stop = asyncio.Event()
+        self._loop = asyncio.get_running_loop()
+        if self._stop_requested:  # a stop that came before the loop existed
+            self._stop.set()
         self.batcher = Batcher(self.policy, self.config.max_batch, self.config.max_wait_ms / 1000.0,
-                               can_grow=lambda: any(not b for b in self._busy.values()))
+                               open_connections=lambda: len(self._busy))
         async with serve(self._handle, self.config.host, self.config.port, compression=None,
                          max_size=self.config.max_message_bytes, process_request=self._check_request) as server:
             self.port = server.sockets[0].getsockname()[1]
@@ -120,12 +131,14 @@ class PolicyServer:
     async def _handle(self, ws: ServerConnection) -> None:
         self.counts["connections"] += 1
         self._busy[ws] = False
+        self.batcher.notify()
+        closed = asyncio.ensure_future(ws.wait_closed())  # one watcher per connection, not per request
         try:
             await ws.send(packb(self.metadata))
             async for message in ws:
                 self._busy[ws] = True
                 try:
-                    reply = await self._answer(ws, message)
+                    reply = await self._answer(ws, message, closed)
                     if reply is None:
                         return
                     try:
@@ -139,14 +152,14 @@ class PolicyServer:
         except ConnectionClosed:
             pass
         finally:
+            closed.cancel()
             self._busy.pop(ws, None)
-            if self.batcher is not None:
-                self.batcher._event.set()  # a waiting batch may now be complete
+            self.batcher.notify()  # one fewer client that could join: a waiting batch may now be complete
 
     def _draw_seed(self) -> int:
         return int(self._rng.integers(0, 2**31 - 1))
 
-    async def _answer(self, ws: ServerConnection, message: Any) -> bytes | str | None:
+    async def _answer(self, ws: ServerConnection, message: Any, closed: asyncio.Future) -> bytes | str | None:
         """The reply to one message: packed chunks, an ``error: ...`` text, or None (client left)."""
         if self.stopping:
             return "error: the policy server is shutting down"
@@ -159,12 +172,8 @@ class PolicyServer:
             self.counts["refused"] += 1
             log.info("refused a request from %s: %s", ws.remote_address, err)
             return f"error: {err}"
-        pending = self.batcher.submit(items)
-        closed = asyncio.ensure_future(ws.wait_closed())
-        try:
-            await asyncio.wait({pending.future, closed}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            closed.cancel()
+        pending = self.batcher.submit(items, owner=ws)
+        await asyncio.wait({pending.future, closed}, return_when=asyncio.FIRST_COMPLETED)
         if not pending.future.done():
             self.batcher.cancel(pending)
             self.counts["disconnected_waiting"] += 1

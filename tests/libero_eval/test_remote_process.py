@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import signal
 import subprocess
 import sys
@@ -52,6 +53,41 @@ def test_sigterm_finishes_the_batch_in_flight_then_exits(tmp_path):
     assert code == 0 and "stopped" in "".join(server.log)
     assert result["chunks"].shape == (16, 8, 7)  # the batch in flight was answered before the exit
     np.testing.assert_allclose(result["chunks"], policy.predict_action_chunk(batch), atol=1e-5)
+
+
+def test_sigterm_while_the_policy_loads_exits_cleanly(tmp_path):
+    """Before the event loop has installed its handlers, SIGTERM is remembered (not the default action,
+    which kills with -15) and the script exits 0 without serving; if the loop was up by then, it stops
+    as usual. Either way: exit code 0, a stop in the log, and no port ever served."""
+    tiny_policy("l1").save_pretrained(tmp_path / "policy")
+    cmd = [sys.executable, str(ROOT / "scripts" / "serve_policy.py"), str(tmp_path / "policy"), "--port", "0"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            env={"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PATH": ""})
+    try:
+        log = []
+        for line in proc.stderr:
+            log.append(line)
+            if "loading the policy" in line:
+                proc.send_signal(signal.SIGTERM)
+                break
+        log.extend(proc.stderr)
+        code = proc.wait(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = "".join(log)
+    assert code == 0, text[-3000:]
+    assert "stopped before serving" in text or "stopped: " in text, text[-3000:]
+
+
+def test_a_stop_requested_before_serve_starts_is_not_lost():
+    """``request_stop`` that comes before ``serve`` has its loop (a signal right after start-up) is
+    remembered: ``serve`` comes up, answers nothing and returns, rather than serving forever."""
+    server = serve_in_thread(ZeroPolicy()).server
+    server.request_stop()
+    ports: list[int] = []
+    asyncio.run(asyncio.wait_for(server.serve(ready=ports.append), 60))
+    assert len(ports) == 1 and server.stopping and server.stats()["connections"] == 0
 
 
 def test_the_serve_script_refuses_a_missing_policy_with_a_clear_error(tmp_path):

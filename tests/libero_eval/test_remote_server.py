@@ -183,14 +183,18 @@ def test_a_token_is_required_when_set_and_the_default_bind_is_loopback():
 
 
 def test_sixteen_clients_lose_no_request_and_share_batches():
-    """Load test: 16 openpi clients on loopback, a fixed number of requests each (the loops end by themselves)."""
+    """Load test: 16 openpi clients on loopback, a fixed number of requests each (the loops end by themselves).
+
+    The max wait is far longer than any round trip, so a batch closes only when it is full, i.e. when all
+    16 connections are waiting: the batches are then exactly one per round of requests whatever the
+    machine's load (a short max wait would make their sizes depend on timing)."""
     policy = tiny_policy("l1")
     n_clients, n_requests = 16, 6
     requests = {(c, r): observation(np.random.default_rng(1000 * c + r), seed=100 * c + r) for c in range(n_clients)
                 for r in range(n_requests)}
     replies: dict[tuple[int, int], dict] = {}
     errors: list[BaseException] = []
-    with serve_in_thread(policy, max_batch=16, max_wait_ms=50) as srv:
+    with serve_in_thread(policy, max_batch=16, max_wait_ms=120_000) as srv:
         clients = [Client(srv.url) for _ in range(n_clients)]
         start = threading.Barrier(n_clients)
 
@@ -211,8 +215,8 @@ def test_sixteen_clients_lose_no_request_and_share_batches():
     assert not errors and not any(t.is_alive() for t in threads)
     assert sorted(replies) == sorted(requests)  # none lost
     assert stats["items"] == stats["replies"] == n_clients * n_requests
-    assert stats["batches"] < n_clients * n_requests  # requests of different clients shared model calls
-    assert max(r["server_timing"]["batch_size"] for r in replies.values()) > 1
+    assert stats["batches"] == n_requests and stats["closed_full"] == n_requests  # every round one model call
+    assert all(r["server_timing"]["batch_size"] == n_clients for r in replies.values())
     for key, obs in requests.items():  # each with its own seed: as if it had been alone
         assert replies[key]["noise_seed"] == obs["noise_seed"]
         np.testing.assert_allclose(replies[key]["actions"], in_process(policy, obs), atol=1e-5)
