@@ -2,17 +2,21 @@
 """Policy-server throughput and latency on loopback against in-process calls, in the same run; prints JSON.
 
 A tiny real policy (random weights, the CPU config's 56 px backbone) is saved, served by
-``scripts/serve_policy.py`` in its own process, and driven by 1, 4 and 16 concurrent clients (threads,
-each an ``openpi_client.WebsocketClientPolicy`` when installed), each sending LIBERO-sized
-observations (two 256 px images). In the same run and interleaved with them: in-process
-``predict_action_chunk`` at batch 1 and at batch 16. Reported per head: throughput (chunks/s), p50/p99
-latency, the server's throughput at 16 clients over in-process batch 16 (target >= 0.8), the batching
-gain (16 clients over 1), and the per-request overhead beyond the model call: client latency at one
-client minus the model time the server measured for that request (target < 5 ms), and minus an
-in-process batch-1 call. Every number is the median over ``--repeats`` rounds; each round's ratios are
-listed too.
+``scripts/serve_policy.py`` in its own process (with the torch threads of the in-process baseline), and
+driven by 1, 4 and 16 concurrent clients, each an ``openpi_client.WebsocketClientPolicy`` when
+installed, sending LIBERO-sized observations (two 256 px images). The clients live in
+``--client-processes`` worker processes (threads within each), as robots are separate machines: 16
+clients as threads of one Python process queue behind one GIL and measure the load generator, not
+the server. In the same run and interleaved with them: in-process ``predict_action_chunk`` at batch 1
+and at batch 16. Reported per head: throughput (chunks/s), p50/p99 latency, mean batch, the server's
+throughput at 16 clients over in-process batch 16 (target >= 0.8), the batching gain (16 clients over
+1), and the per-request overhead beyond the model call: client latency at one client minus the model
+time the server measured for that request (target < 5 ms), and minus an in-process batch-1 call;
+CPU-time ratios beside the wall-clock ones (the load of a shared machine distorts the latter), the
+1-minute load average, and the server's own count of why each batch closed. Every number is the
+median over ``--repeats`` rounds; each round's ratios are listed too.
 
-  nice python benchmarks/bench_serve.py --heads l1 lie --repeats 3
+  nice python benchmarks/bench_serve.py --heads l1 lie --repeats 3 --out results/bench/serve.json
 """
 
 from __future__ import annotations
@@ -34,18 +38,16 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 
-from libero_eval.remote.codec import packb, unpackb  # noqa: E402
-from vla_lie_head.backbone import BackboneConfig  # noqa: E402
-from vla_lie_head.normalization import DatasetStatistics, DimensionStatistics  # noqa: E402
-from vla_lie_head.policy import PolicyConfig, VLAPolicy  # noqa: E402
+from libero_eval.remote.codec import packb, unpackb  # noqa: E402  (torch: only where the policy is built)
 
 ROOT = Path(__file__).resolve().parents[1]
 PROMPTS = ("put the bowl on the plate", "open the drawer", "turn on the stove")
 
 
-def _stats() -> DatasetStatistics:
+def _stats():
+    from vla_lie_head.normalization import DatasetStatistics, DimensionStatistics
+
     rng = np.random.default_rng(0)
     act = rng.uniform(-1, 1, (200, 7)) * np.array([0.8, 0.8, 0.8, 0.6, 0.6, 0.6, 1.0])
     return DatasetStatistics(action=DimensionStatistics.from_samples(act, mask=np.array([True] * 6 + [False])),
@@ -136,7 +138,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def in_process(policy: VLAPolicy, obs: list[dict], batch: int, calls: int) -> dict:
+def in_process(policy, obs: list[dict], batch: int, calls: int) -> dict:
     b = _as_batch(obs[:batch])
     policy.predict_action_chunk(b)
     times = []
@@ -150,45 +152,101 @@ def in_process(policy: VLAPolicy, obs: list[dict], batch: int, calls: int) -> di
     return {"batch": batch, "ms_per_call": ms, "chunks_per_s": batch * 1000 / ms, "cpu_ms_per_chunk": 1000 * cpu}
 
 
-def through_server(url: str, pid: int, client_cls, obs: list[dict], clients: int, requests: int) -> dict:
-    conns = [client_cls(url) for _ in range(clients)]
-    for c in conns:
-        c.infer(obs[0])  # warm
-    lat: list[list[float]] = [[] for _ in range(clients)]
-    infer: list[list[float]] = [[] for _ in range(clients)]
-    sizes: list[int] = []
-    start = threading.Barrier(clients + 1)
-
-    def run(i: int) -> None:
-        start.wait()
-        for r in range(requests):
-            t0 = time.perf_counter()
-            reply = conns[i].infer(obs[(i * requests + r) % len(obs)])
-            lat[i].append(time.perf_counter() - t0)
-            infer[i].append(reply["server_timing"]["infer_ms"])
-            sizes.append(int(reply["server_timing"]["batch_size"]))
-
-    threads = [threading.Thread(target=run, args=(i,)) for i in range(clients)]
-    for t in threads:
-        t.start()
-    start.wait()
-    t0, cpu_server, cpu_clients = time.perf_counter(), _cpu_s(pid), time.process_time()
-    for t in threads:
-        t.join()
-    wall = time.perf_counter() - t0
-    cpu_server, cpu_clients = _cpu_s(pid) - cpu_server, time.process_time() - cpu_clients
-    for c in conns:
-        _close(c)
-    all_ms = 1000 * np.concatenate([np.asarray(x) for x in lat])
-    extra = all_ms - np.concatenate([np.asarray(x) for x in infer])
-    return {"clients": clients, "requests": clients * requests, "chunks_per_s": clients * requests / wall,
-            "p50_ms": float(np.percentile(all_ms, 50)), "p99_ms": float(np.percentile(all_ms, 99)),
-            "mean_batch": float(np.mean(sizes)), "beyond_model_p50_ms": float(np.percentile(extra, 50)),
-            "server_cpu_ms_per_chunk": 1000 * cpu_server / (clients * requests),
-            "client_cpu_ms_per_chunk": 1000 * cpu_clients / (clients * requests)}
+def _client_loop(conn, obs: list[dict], first: int, requests: int, out: dict) -> None:
+    t0 = time.monotonic()
+    for r in range(requests):
+        t = time.monotonic()
+        reply = conn.infer(obs[(first + r) % len(obs)])
+        out["lat"].append(time.monotonic() - t)
+        out["infer"].append(reply["server_timing"]["infer_ms"])
+        out["sizes"].append(int(reply["server_timing"]["batch_size"]))
+    out["start"], out["end"] = t0, time.monotonic()
 
 
-def bench_head(head: str, a: argparse.Namespace, client_cls) -> dict:
+def worker(url: str, image_size: int) -> None:
+    """A client process: per command line ``{"clients": [ids], "requests": R}`` it opens and warms one
+    connection per id, says ``ready``, waits for ``go``, runs them (threads), prints what it measured.
+    ``time.monotonic`` is one clock for all processes of the machine, so the parent can span them."""
+    client_cls, _ = _client_class()
+    rng = np.random.default_rng(0)
+    obs = [observation(rng, seed=i, side=image_size) for i in range(64)]
+    while line := sys.stdin.readline():
+        cmd = json.loads(line)
+        conns = [client_cls(url) for _ in cmd["clients"]]
+        for c in conns:
+            c.infer(obs[0])  # warm
+        print("ready", flush=True)
+        sys.stdin.readline()
+        outs = [{"lat": [], "infer": [], "sizes": []} for _ in conns]
+        cpu0 = time.process_time()
+        threads = [threading.Thread(target=_client_loop, args=(c, obs, i * cmd["requests"], cmd["requests"], o))
+                   for c, i, o in zip(conns, cmd["clients"], outs)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        cpu = time.process_time() - cpu0
+        for c in conns:
+            _close(c)
+        merged = {k: [x for o in outs for x in o[k]] for k in ("lat", "infer", "sizes")}
+        print(json.dumps({**merged, "start": min(o["start"] for o in outs), "end": max(o["end"] for o in outs),
+                          "cpu_s": cpu}), flush=True)
+
+
+class ClientWorkers:
+    """``n`` worker processes (this script with ``--worker``), reused by every round of one head."""
+
+    def __init__(self, url: str, n: int, image_size: int):
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", url, "--image-size", str(image_size)]
+        self.procs = [subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                       env={**os.environ, "PYTHONPATH": str(ROOT)}) for _ in range(n)]
+
+    def _ask(self, proc: subprocess.Popen, text: str) -> None:
+        proc.stdin.write(text + "\n")
+        proc.stdin.flush()
+
+    def _line(self, proc: subprocess.Popen) -> str:
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"a client worker exited with code {proc.wait()}")
+        return line
+
+    def run(self, clients: int, requests: int, server_pid: int) -> dict:
+        groups = [(p, list(range(w, clients, len(self.procs)))) for w, p in enumerate(self.procs)]
+        groups = [(p, ids) for p, ids in groups if ids]
+        for p, ids in groups:
+            self._ask(p, json.dumps({"clients": ids, "requests": requests}))
+        for p, _ in groups:
+            assert self._line(p).strip() == "ready"
+        cpu_server = _cpu_s(server_pid)
+        for p, _ in groups:
+            self._ask(p, "go")
+        outs = [json.loads(self._line(p)) for p, _ in groups]
+        cpu_server = _cpu_s(server_pid) - cpu_server
+        wall = max(o["end"] for o in outs) - min(o["start"] for o in outs)
+        all_ms = 1000 * np.asarray([x for o in outs for x in o["lat"]])
+        extra = all_ms - np.asarray([x for o in outs for x in o["infer"]])
+        n = clients * requests
+        return {"clients": clients, "requests": n, "client_processes": len(groups), "chunks_per_s": n / wall,
+                "p50_ms": float(np.percentile(all_ms, 50)), "p99_ms": float(np.percentile(all_ms, 99)),
+                "mean_batch": float(np.mean([x for o in outs for x in o["sizes"]])),
+                "beyond_model_p50_ms": float(np.percentile(extra, 50)),
+                "server_cpu_ms_per_chunk": 1000 * cpu_server / n,
+                "client_cpu_ms_per_chunk": 1000 * sum(o["cpu_s"] for o in outs) / n}
+
+    def close(self) -> None:
+        for p in self.procs:
+            p.stdin.close()
+        for p in self.procs:
+            p.wait(60)
+
+
+def bench_head(head: str, a: argparse.Namespace) -> dict:
+    import torch
+
+    from vla_lie_head.backbone import BackboneConfig
+    from vla_lie_head.policy import PolicyConfig, VLAPolicy
+
     torch.manual_seed(0)
     cfg = PolicyConfig(backbone=BackboneConfig(name="tiny", image_size=56, seed=0), head={"name": head})
     policy = VLAPolicy(cfg, _stats())
@@ -200,11 +258,11 @@ def bench_head(head: str, a: argparse.Namespace, client_cls) -> dict:
         server = ServerProcess(str(Path(tmp) / "policy"), "--max-batch", str(a.max_batch),
                                "--max-wait-ms", str(a.max_wait_ms), "--torch-threads", str(torch.get_num_threads()))
         load_before = os.getloadavg()
+        workers = ClientWorkers(server.url, min(a.client_processes, max(a.clients)), a.image_size)
         try:
             for _ in range(a.repeats):
                 r = {"in_process": {b: in_process(policy, obs, b, a.calls) for b in (1, a.max_batch)},
-                     "server": {n: through_server(server.url, server.proc.pid, client_cls, obs, n, a.requests)
-                                for n in a.clients}}
+                     "server": {n: workers.run(n, a.requests, server.proc.pid) for n in a.clients}}
                 again = in_process(policy, obs, a.max_batch, a.calls)  # the load drifts: bracket the server runs
                 hi = r["in_process"][a.max_batch]
                 hi["ms_per_call"] = (hi["ms_per_call"] + again["ms_per_call"]) / 2
@@ -212,6 +270,7 @@ def bench_head(head: str, a: argparse.Namespace, client_cls) -> dict:
                 hi["cpu_ms_per_chunk"] = (hi["cpu_ms_per_chunk"] + again["cpu_ms_per_chunk"]) / 2
                 rounds.append(r)
         finally:
+            workers.close()
             counters = server.stop()
     out = summarize(rounds, a)
     out["server_counters"] = counters  # over all rounds, warm-up requests included
@@ -257,16 +316,23 @@ def main() -> None:
     p.add_argument("--image-size", type=int, default=256, help="camera side the clients send (LIBERO: 256)")
     p.add_argument("--max-batch", type=int, default=16)
     p.add_argument("--max-wait-ms", type=float, default=10.0, help="the server's default")
+    p.add_argument("--client-processes", type=int, default=4, help="worker processes the clients are spread over")
     p.add_argument("--out", type=Path, help="also write the JSON here (e.g. results/bench/serve.json)")
+    p.add_argument("--worker", metavar="URL", help=argparse.SUPPRESS)  # internal: run as a client process
     a = p.parse_args()
+    if a.worker:
+        return worker(a.worker, a.image_size)
+    import torch
+
     torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
-    client_cls, client_name = _client_class()
-    out = {"bench": "serve", "client": client_name, "torch_threads": torch.get_num_threads(),
+    _, client_name = _client_class()
+    out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes,
+           "torch_threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
            "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "targets": {
                "server_vs_in_process_batch": ">= 0.8", "overhead_beyond_model_ms": "< 5"},
            "load_average_1min_at_start": os.getloadavg()[0],
-           "heads": {h: bench_head(h, a, client_cls) for h in a.heads}}
+           "heads": {h: bench_head(h, a) for h in a.heads}}
     text = json.dumps(out, indent=2)
     print(text)
     if a.out is not None:
