@@ -136,6 +136,8 @@ class Batcher:
 
     async def _gather(self) -> str:
         """Wait, within the deadline, until the batch is full or nobody else could join; says why it closed."""
+        if not self._live():
+            return "empty"
         deadline = max(self.queue[0][0].arrived, self._model_free_at) + self.max_wait_s
         while True:
             n = self._live()
