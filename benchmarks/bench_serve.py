@@ -68,8 +68,11 @@ class ServerProcess:
 
     def __init__(self, *args: str):
         cmd = [sys.executable, str(ROOT / "scripts" / "serve_policy.py"), *args, "--port", "0"]
+        # its own process group (for killpg) but this session: a new session would also be a new scheduler
+        # autogroup (Linux), with its own CPU share and niceness, and the in-process baseline measured here
+        # would not compete on equal terms (seen: 8x apart on a loaded machine)
         self.proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
-                                     env={**os.environ, "PYTHONPATH": str(ROOT)}, start_new_session=True)
+                                     env={**os.environ, "PYTHONPATH": str(ROOT)}, preexec_fn=os.setpgrp)
         for line in self.proc.stderr:
             found = re.search(r"ready on (ws://\S+)", line)
             if found:
@@ -130,6 +133,14 @@ def _as_batch(obs: list[dict]) -> dict:
     return {"images": np.stack([np.stack([o["observation/image"], o["observation/wrist_image"]]) for o in obs]),
             "proprio": np.stack([o["observation/state"] for o in obs]),
             "instruction": [o["prompt"] for o in obs], "noise_seed": [o["noise_seed"] for o in obs]}
+
+
+def _autogroup() -> str | None:
+    """The scheduler group this run shares the CPU in (Linux autogroup: per session, with its own nice)."""
+    try:
+        return Path("/proc/self/autogroup").read_text().strip()
+    except OSError:
+        return None
 
 
 def _cpu_s(pid: int) -> float:
@@ -326,7 +337,7 @@ def main() -> None:
 
     torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
     _, client_name = _client_class()
-    out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes,
+    out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes, "autogroup": _autogroup(),
            "torch_threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
            "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "targets": {
