@@ -7,7 +7,7 @@ heads: [l1, euclidean, lie]
 seeds: [0, 1, 2]
 runs_dir: runs/experiment
 output_dir: results/vla
-docs_path: null
+docs_path: docs/results_vla.md   # the report is written here too (docs/results.md links it)
 parallel_jobs: 2            # one training process per core
 synthetic:
   train_config: configs/default.yaml

@@ -11,12 +11,14 @@ output_dir: results/study
 docs_path: docs/results.md
 alpha: 0.05
 train:
-  steps: 1000
+  # 2000 steps (was 1000 in results/study_1000steps/): chosen from a 1-seed pilot before this run (docs/results.md,
+  # settings history); the most the issue's 45-min limit on 2 cores allows. The same for every head and task.
+  steps: 2000
   batch_size: 128
   lr: 0.002
   decay_start: 0.5
   final_lr_fraction: 0.05
-  eval_every: 50
+  eval_every: 100
   val_scenes: 32
   val_truth: 32
   val_samples: 16

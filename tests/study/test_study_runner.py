@@ -29,3 +29,24 @@ def test_tiny_study_runs_reports_and_resumes(tmp_path):
     messages.clear()
     run_study(cfg, quick=True, progress=messages.append)
     assert any("4 of 4 runs already done, 0 to run" in m for m in messages)
+
+
+def test_delta_report_has_the_exact_denoiser_row(tmp_path):
+    """delta's reference rows: the truth and the heads' sampler with the exact denoiser (both tables)."""
+    cfg = load_study_config("configs/study.yaml", updates={
+        "tasks": ["delta"], "heads": ["l1", "euclidean"], "parallel_jobs": 1,
+        "output_dir": str(tmp_path / "results"), "runs_dir": str(tmp_path / "runs"), "docs_path": str(tmp_path / "r.md"),
+        "quick": {"train_overrides": {"steps": 2, "eval_every": 2, "val_scenes": 4, "val_samples": 2, "pool_scenes": 64},
+                  "eval_overrides": {"test_scenes": 4, "test_truth": 4, "num_samples": 4, "cost_repeats": 1,
+                                     "closed_loop_episodes": 4}}})
+    out = run_study(cfg, quick=True, progress=lambda m: None)
+    study = json.loads((out / "study.json").read_text())
+    exact = study["tasks"]["delta"]["truth"]["exact_sampler"]
+    # 4 samples can miss a mode of weight 0.2, so coverage is not asserted here (test_study_exact_sampler.py does)
+    assert exact["precision"] < task_tolerance() and "energy_distance" in exact["stochastic"]
+    assert (out / "summary.md").read_text().count("| *exact denoiser* |") == 2
+
+
+def task_tolerance() -> float:
+    from vla_lie_head.study.task_delta import DeltaTaskConfig
+    return DeltaTaskConfig().hit_tolerance

@@ -17,13 +17,16 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from vla_lie_head.heads.registry import HEADS
 from vla_lie_head.utils.config import from_dict, to_dict
 
 from .config import StudyConfig
-from .evaluate import EvalConfig, evaluate_policy, evaluate_truth, make_test_set
+from .evaluate import TEST_SEED, EvalConfig, evaluate_policy, evaluate_truth, make_test_set, sample_metrics
+from .exact import delta_exact_samples
+from .task_delta import DeltaTask
 from .train import TrainConfig, train_run
 
 
@@ -135,13 +138,31 @@ def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print
 
 
 def truth_references(cfg: StudyConfig, quick: bool) -> dict[str, dict]:
-    """Per task: the metrics of the truth itself (an independent draw scored by the same code)."""
-    _, ev, _, _ = effective_configs(cfg, quick)
+    """Per task: the metrics of the truth itself (an independent draw scored by the same code); for ``delta``
+    also ``exact_sampler``: the score heads' sampler with the exact denoiser (:mod:`.exact`), its floor."""
+    train, ev, _, _ = effective_configs(cfg, quick)
     out = {}
     for name in cfg.tasks:
         task = cfg.task_configs.build(name)
-        out[name] = evaluate_truth(task, make_test_set(task, ev), ev)
+        test = make_test_set(task, ev)
+        out[name] = evaluate_truth(task, test, ev)
+        if isinstance(task, DeltaTask):
+            out[name]["exact_sampler"] = _exact_sampler_metrics(cfg, task, test, train, ev)
     return out
+
+
+def _exact_sampler_metrics(cfg: StudyConfig, task: DeltaTask, test, train: TrainConfig, ev: EvalConfig) -> dict:
+    """The study's score settings (sigma range, prior, K) with the exact denoiser; statistics as seed 0's."""
+    score = head_settings(cfg, task.name)["score"]
+    rng = np.random.default_rng(cfg.seeds[0] if cfg.seeds else 0)  # the pool and statistics of train_run
+    pool = task.draw_scenes(train.pool_scenes, rng)
+    prior = task.sample_truth(pool, 1, rng)[:, 0] if score.get("prior", "standard") == "data" else None
+    kw = dict(sigma_min=score.get("sigma_min", 0.002), sigma_max=score.get("sigma_max", 1.0),
+              num_steps=ev.num_inference_steps, prior_actions=prior, seed=TEST_SEED)
+    res = sample_metrics(task, test, delta_exact_samples(task, test.scenes, ev.num_samples, eta=0.0, **kw))
+    res["stochastic"] = sample_metrics(task, test, delta_exact_samples(task, test.scenes, ev.num_samples,
+                                                                       eta=1.0, **kw))
+    return res
 
 
 def load_results(jobs: list[StudyJob]) -> list[dict]:

@@ -1,0 +1,105 @@
+"""Where a trained ``delta`` score head falls short of the exact denoiser, noise level by noise level.
+
+The study's ``delta`` anomaly (every score head's samples far from the true support although their energy
+distance is below l1's) is read off here: at each level ``s`` the trained head's clean estimate
+``x0_hat = x_t - s z_hat`` is compared with the true chunk ``x0`` and with the exact clean estimate
+(:mod:`.exact`). A head whose error is near the exact one at every level samples the truth; a head that
+is far from it at the middle levels (where the exact denoiser has already chosen the mode) never commits
+to a mode, and its samples stay a blob between the modes.
+
+``python -m vla_lie_head.study.diagnose --steps 1000`` trains one euclidean ``delta`` head with the study's
+settings (``configs/study.yaml``) and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vla_lie_head.heads.schedules import build_schedule
+
+from .exact import delta_exact_denoiser
+from .task_delta import DeltaTask
+
+LEVELS = (0.02, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0)
+
+
+def level_errors(denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], task: DeltaTask, n: int = 256,
+                 levels=LEVELS, sigma_min: float = 0.02, sigma_max: float = 1.0, seed: int = 5) -> list[dict]:
+    """RMS (over chunks, steps, dims) of ``x0_hat - x0`` for ``denoise`` and for the exact denoiser, per level.
+
+    ``denoise(x_t (n, H, 6), t (n,)) -> z_hat`` on ``n`` scenes drawn from ``seed``
+    (:func:`scenes_for`), the flat twist state ``(omega, v)``; rot = the omega dims (rad), trans = v (units).
+    """
+    scenes, x0 = scenes_for(task, n, seed)
+    sched = build_schedule("ve", sigma_min, sigma_max)
+    exact = delta_exact_denoiser(task, scenes, 1, sched)
+    gen = torch.Generator().manual_seed(seed)
+    rows = []
+    for s in levels:
+        z = torch.randn(x0.shape, generator=gen, dtype=torch.float64)
+        x_t = x0 + s * z
+        t = torch.full((n,), math.log(s / sigma_min) / math.log(sigma_max / sigma_min), dtype=torch.float64)
+        net = x_t - s * denoise(x_t.float(), t.float()).double()
+        ex = x_t - s * exact(x_t, t)
+
+        def rms(d: torch.Tensor, dims: slice) -> float:
+            return float(d[..., dims].pow(2).mean().sqrt())
+
+        rows.append({"s": s, "head_rot": rms(net - x0, slice(0, 3)), "head_trans": rms(net - x0, slice(3, 6)),
+                     "exact_rot": rms(ex - x0, slice(0, 3)), "exact_trans": rms(ex - x0, slice(3, 6))})
+    return rows
+
+
+def scenes_for(task: DeltaTask, n: int, seed: int):
+    """``n`` scenes and one true chunk each as flat twist states ``(n, H, 6)`` float64."""
+    rng = np.random.default_rng(seed)
+    scenes = task.draw_scenes(n, rng)
+    a = task.sample_truth(scenes, 1, rng)[:, 0]
+    return scenes, torch.as_tensor(np.concatenate([task.rot_scale * a[..., 3:6], a[..., 0:3]], -1))
+
+
+def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: str = "euclidean",
+                        seed: int = 0, overrides: dict | None = None) -> list[dict]:
+    """Train ``head`` on ``delta`` with the study's settings (``steps`` overridden) and measure it."""
+    import yaml
+
+    from vla_lie_head.utils.config import from_dict, to_dict
+
+    from .config import StudyConfig
+    from .runner import head_settings
+    from .train import TrainConfig, train_run
+
+    cfg = from_dict(StudyConfig, yaml.safe_load(Path(config).read_text()), "study")
+    train = from_dict(TrainConfig, {**to_dict(cfg.train), "steps": steps, "eval_every": steps}, "train")
+    settings = head_settings(cfg, "delta")
+    settings["score"].update(overrides or {})
+    task = cfg.task_configs.build("delta")
+    policy, _ = train_run(task, head, seed, train, settings)
+    scenes, _ = scenes_for(task, 256, 5)
+    with torch.no_grad():
+        cond = policy.head.encode(policy.encoder(torch.as_tensor(scenes.obs)))
+    score = settings["score"]
+    return level_errors(lambda x, t: policy.head.denoise(cond, x, t), task, 256,
+                        sigma_min=score.get("sigma_min", 0.02), sigma_max=score.get("sigma_max", 1.0))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--head", default="euclidean")
+    p.add_argument("--set", default="{}", help="score-head overrides as JSON, e.g. '{\"width\": 128}'")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    for row in trained_head_errors(args.steps, head=args.head, overrides=json.loads(args.set)):
+        print(json.dumps({k: round(v, 4) for k, v in row.items()}))
+
+
+if __name__ == "__main__":
+    main()
