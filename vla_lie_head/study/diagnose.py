@@ -8,7 +8,8 @@ is far from it at the middle levels (where the exact denoiser has already chosen
 to a mode, and its samples stay a blob between the modes.
 
 ``python -m vla_lie_head.study.diagnose --steps 1000`` trains one euclidean ``delta`` head with the study's
-settings (``configs/study.yaml``) and prints the table.
+settings (``configs/study.yaml``) and prints the table; ``--weights runs/study/full/delta/euclidean-seed0.pt``
+measures a finished study run instead.
 """
 
 from __future__ import annotations
@@ -46,7 +47,8 @@ def level_errors(denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], 
         z = torch.randn(x0.shape, generator=gen, dtype=torch.float64)
         x_t = x0 + s * z
         t = torch.full((n,), math.log(s / sigma_min) / math.log(sigma_max / sigma_min), dtype=torch.float64)
-        net = x_t - s * denoise(x_t.float(), t.float()).double()
+        with torch.no_grad():
+            net = x_t - s * denoise(x_t.float(), t.float()).double()
         ex = x_t - s * exact(x_t, t)
 
         def rms(d: torch.Tensor, dims: slice) -> float:
@@ -66,8 +68,9 @@ def scenes_for(task: DeltaTask, n: int, seed: int):
 
 
 def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: str = "euclidean",
-                        seed: int = 0, overrides: dict | None = None) -> list[dict]:
-    """Train ``head`` on ``delta`` with the study's settings (``steps`` overridden) and measure it."""
+                        seed: int = 0, overrides: dict | None = None, weights: str | None = None) -> list[dict]:
+    """Train ``head`` on ``delta`` with the study's settings (``steps`` overridden), or load the study run's
+    ``weights``, and measure it."""
     import yaml
 
     from vla_lie_head.utils.config import from_dict, to_dict
@@ -81,7 +84,16 @@ def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: st
     settings = head_settings(cfg, "delta")
     settings["score"].update(overrides or {})
     task = cfg.task_configs.build("delta")
-    policy, _ = train_run(task, head, seed, train, settings)
+    if weights:  # a trained run of the study (runs/study/full/delta/<head>-seed<k>.pt): rebuild, then load
+        from .model import StatePolicy
+
+        rng = np.random.default_rng(seed)
+        pool = task.draw_scenes(256, rng)
+        policy = StatePolicy(task, head, pool.obs, task.sample_truth(pool, 1, rng)[:, 0], train.encoder, settings)
+        policy.load_state_dict(torch.load(weights, map_location="cpu"))  # buffers: the run's own statistics
+        policy.eval()
+    else:
+        policy, _ = train_run(task, head, seed, train, settings)
     scenes, _ = scenes_for(task, 256, 5)
     with torch.no_grad():
         cond = policy.head.encode(policy.encoder(torch.as_tensor(scenes.obs)))
@@ -95,9 +107,10 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--head", default="euclidean")
     p.add_argument("--set", default="{}", help="score-head overrides as JSON, e.g. '{\"width\": 128}'")
+    p.add_argument("--weights", default=None, help="measure this study run's weights instead of training")
     args = p.parse_args()
     torch.set_num_threads(1)
-    for row in trained_head_errors(args.steps, head=args.head, overrides=json.loads(args.set)):
+    for row in trained_head_errors(args.steps, head=args.head, overrides=json.loads(args.set), weights=args.weights):
         print(json.dumps({k: round(v, 4) for k, v in row.items()}))
 
 
