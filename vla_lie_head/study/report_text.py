@@ -53,7 +53,7 @@ of the truth for the same held-out observations ({n_test} observations, {n_truth
 each). The **truth** row is the same code applied to an independent draw of the truth: the value a perfect sampler
 gets. Seeds are training seeds (the replicates); a verdict compares the best mean with every other head by
 Welch's t-test on the seed values, Holm-corrected (alpha = {alpha}); exact permutation p-values are in
-`results/study/study.json`.
+`{study_json}`.
 
 Settings, the same for every score head (they differ only in geometry): the headline sampler is the deterministic
 one (DDIM eta = 0, the heads' default and what LIBERO evaluation uses), the ancestral sampler (DDIM eta = 1) is the
@@ -69,9 +69,22 @@ not identifiable from the noisy pose, while a flat geometry has no such limit. T
 that rotation noise stays mostly below pi; the data prior, i.e. the Gaussian of the marginal at t = 1 from the exact
 state statistics, so that the sampler still starts where the data are; 3.3x the training steps) were chosen for
 that reason, after a 2-seed diagnostic on `keypose` (euclidean / lie / so3xr3 energy distance 0.55 / 0.44 / 0.33
-against 0.58 / 2.41 / 1.04 in the first run) had been seen; both runs are kept. Training budget: {steps} steps of
-batch {batch} per run, the validation curve every {every} steps. Runs summed {job_cpu:.0f} CPU-seconds
-({job_wall:.0f} s of job wall time).
+against 0.58 / 2.41 / 1.04 in the first run) had been seen; both runs are kept. The second full run
+(`results/study_1000steps/`, with these settings and 1000 steps of training) was not at a plateau (its validation
+energy distance still fell 4-29% over the last quarter). **The budget of `configs/study.yaml`, 2000 steps, the same
+for every head and task with the same LR schedule (constant, then a cosine decay over the second half to 5%), was
+chosen before its run** from 1-seed pilots at 2000 steps (seed 0; energy distance against the 1000-step run's
+mean ± seed std: keypose euclidean 0.213 vs 0.332 ± 0.057, keypose lie 0.29 vs 0.35 ± 0.009, chunk euclidean 0.57
+vs 0.67 ± 0.034, chunk rot6d 0.17 vs 0.27 ± 0.026): 1000 steps was short by more than the seed spread, and 2000
+is the most the issue's 45-minute limit on 2 idle cores allows (the 1000-step run took 18 min). Nothing else
+changed. Whether 2000 is enough: `results/budget_check.md` and the notes. **This report's runs: {steps} steps** of
+batch {batch}, the validation curve every {every} steps; they summed {job_cpu:.0f} CPU-seconds ({job_wall:.0f} s of
+job wall time).
+
+The **exact denoiser** row (`delta` only, `vla_lie_head/study/exact.py`): the score heads' own sampler (same K,
+sigma range, data prior, DDIM eta 0 / 1) driven by the exact denoiser of `delta`'s true distribution, which is a
+Gaussian mixture in the flat twist state and so has a closed-form posterior mean. It is what a perfectly trained
+head gets with these sampler settings: the floor of the sampler, as the truth row is the floor of the metrics.
 
 Metrics (`vla_lie_head/study/metrics.py`): a chunk step is a pose (R, p); the chunk geodesic distance is
 D = sqrt(mean_h theta_h^2 + |dp_h|^2) (one translation unit = one radian; units: delta 5 cm, keypose/chunk 10 cm).
@@ -101,6 +114,13 @@ def _table(data: dict, heads: list[str], columns: dict[str, str], truth_row: boo
     if truth_row:
         cells = [_fmt(truth[m.replace("stoch_", "")]) if m.replace("stoch_", "") in truth else "" for m in cols]
         lines.append("| *truth* | - | " + " | ".join(cells) + " |")
+        exact = data["truth"].get("exact_sampler")
+        if exact:  # the heads' sampler with the exact denoiser (delta): the floor of the sampler settings
+            def value(m: str):
+                src = exact.get("stochastic", {}) if m.startswith("stoch_") else exact
+                return src.get(m.replace("stoch_", ""))
+            cells = [_fmt(value(m)) if isinstance(value(m), float) else "" for m in cols]
+            lines.append("| *exact denoiser* | - | " + " | ".join(cells) + " |")
     for h in heads:
         row = data["table"].get(h)
         if row and any(m in row for m in cols):
@@ -138,7 +158,9 @@ def _headline(task: str, data: dict) -> str:
     m, sd = table[best]["energy_distance"]
     truth = data.get("truth", {})
     text = f"* `{task}`{' (negative control)' if task == 'delta' else ''}: among the score heads {best} has the lowest " \
-           f"energy distance to the truth ({_fmt(m, sd)}; an exact sampler: {_fmt(truth.get('energy_distance', float('nan')))}" \
+           f"energy distance to the truth ({_fmt(m, sd)}; the truth itself: {_fmt(truth.get('energy_distance', float('nan')))}" \
+           + (f", the heads' sampler with the exact denoiser: {_fmt(truth['exact_sampler']['energy_distance'])}"
+              if "exact_sampler" in truth else "") + \
            f"; its mode coverage {_fmt(*table[best].get('coverage', (float('nan'), 0.0)))} against the truth's " \
            f"{_fmt(truth.get('coverage', float('nan')))}); "
     text += "this is beyond the seed spread against every other geometry." if geo.get("beyond_spread") else \
@@ -153,11 +175,11 @@ def _headline(task: str, data: dict) -> str:
     return text
 
 
-def _summary(payload: dict) -> list[str]:
+def _summary(payload: dict, vla_link: str) -> list[str]:
     lines = ["## Summary (generated from the numbers below)", ""]
     lines += [_headline(t, payload["tasks"][t]) for t in payload["config"]["tasks"]]
-    lines += ["", "The end-to-end path through the tiny VLA backbone is `configs/experiment_vla.yaml` "
-              "(its last results: `docs/results_vla.md`, scored against held-out demonstrations, not the truth).", ""]
+    lines += ["", "The end-to-end path through the tiny VLA backbone (conditioning b) is `configs/experiment_vla.yaml`; "
+              f"its results: [docs/results_vla.md]({vla_link}) (scored against held-out demonstrations, not the truth).", ""]
     return lines
 
 
@@ -171,12 +193,14 @@ def render_markdown(payload: dict, out_dir: Path, docs: bool, docs_dir: Path | N
         n_samp=ev["num_samples"], alpha=cfg["alpha"], k=ev["num_inference_steps"],
         chunks=ev["integrator"]["max_chunks"], steps=cfg["train"]["steps"], batch=cfg["train"]["batch_size"],
         every=cfg["train"]["eval_every"], job_cpu=payload.get("job_cpu_seconds", 0.0),
-        job_wall=payload.get("job_wall_seconds", 0.0))
+        job_wall=payload.get("job_wall_seconds", 0.0),
+        study_json=f"{cfg['output_dir']}{'/quick' if payload['quick'] else ''}/study.json")
     lines = [text]
     if payload["notes"]:
         lines += ["**Notes on this run:**", ""] + [f"* {n}" for n in payload["notes"]] + [""]
     heads = payload["heads"]
-    lines += _summary(payload)
+    vla_link = os.path.relpath("docs/results_vla.md", docs_dir if docs and docs_dir else out_dir)
+    lines += _summary(payload, vla_link)
     for task in cfg["tasks"]:
         lines += _task_section(task, payload["tasks"][task], heads, out_dir, docs_dir if docs else None)
     lines += ["## Training to a plateau", "", _img(payload["plots"]["curves"], out_dir, docs_dir if docs else None), ""]
