@@ -87,9 +87,12 @@ def load_policy(
 ) -> LoadedPolicy:
     """``random`` | ``zero`` | ``scripted`` | ``oft:<dir>`` | ``ws://host:port`` | a policy directory -> the policy and its record labels."""
     if spec.startswith(("ws://", "wss://")):  # a policy server (libero_eval.remote): the labels are the server's
-        from .remote.client import load_remote_policy
+        from .remote.client import connect_remote_policy
 
-        return load_remote_policy(spec, name, group, training_seed)
+        remote, labels = connect_remote_policy(spec)
+        pid = name or labels.get("policy_id") or spec
+        seed = training_seed if training_seed is not None else labels.get("training_seed")
+        return LoadedPolicy(remote, pid, group or labels.get("group") or pid, seed, spec)
     if spec in BASELINES:
         return LoadedPolicy(BASELINES[spec](), name or spec, group or name or spec, training_seed, spec)
     if spec.startswith("oft:"):  # an OpenVLA-OFT checkpoint directory (libero_eval/oft_policy.py)

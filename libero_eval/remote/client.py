@@ -11,6 +11,7 @@ it would be refused again.
 from __future__ import annotations
 
 import logging
+import os
 import time
 from typing import Any
 
@@ -106,16 +107,9 @@ class RemotePolicy:
 TOKEN_ENV = "VLA_POLICY_TOKEN"
 
 
-def load_remote_policy(url: str, name: str | None = None, group: str | None = None,
-                       training_seed: int | None = None):
-    """``ws://host:port`` -> a ``LoadedPolicy`` whose labels come from the server's metadata, so its
-    records pair with the same policy run in-process. The token, if any, comes from ``$VLA_POLICY_TOKEN``."""
-    import os
-
-    from ..policies import LoadedPolicy
-
+def connect_remote_policy(url: str) -> tuple[RemotePolicy, dict]:
+    """``ws://host:port`` -> the connected policy and the server's labels (``policy_id``, ``group``,
+    ``training_seed``), so its records pair with the same policy run in-process. The token, if any, comes from
+    ``$VLA_POLICY_TOKEN``."""
     policy = RemotePolicy(url, token=os.environ.get(TOKEN_ENV) or None)
-    labels = policy.metadata.get("policy") or {}
-    pid = name or labels.get("policy_id") or url
-    seed = training_seed if training_seed is not None else labels.get("training_seed")
-    return LoadedPolicy(policy, pid, group or labels.get("group") or pid, seed, url)
+    return policy, policy.metadata.get("policy") or {}

@@ -77,3 +77,11 @@ def test_seed_statistics():
     assert not close["larger_than_spread"] and "not significant" in close["verdict"]
     far = compare_over_seeds([10.0, 10.1, 9.9], [1.0, 1.1, 0.9])
     assert far["larger_than_spread"]
+
+
+def test_one_seed_gives_no_verdict():
+    """With one seed per head there is no spread: the comparison must not call any difference significant."""
+    one = compare_over_seeds([1.0], [5.0])
+    assert one["larger_than_spread"] is False
+    assert math.isnan(one["welch_t"])
+    assert "no verdict" in one["verdict"]

@@ -1,7 +1,7 @@
 """The paper's geometric analyses as plain functions on chunks and twists.
 
 Every function takes raw LIBERO action chunks ``(..., H, 7)`` or twists ``(..., 6)`` (``(omega, v)``,
-DESIGN section 3) and returns numbers a table can hold. They are geometry-aware but head-agnostic, so
+docs/conventions.md section 1-2) and returns numbers a table can hold. They are geometry-aware but head-agnostic, so
 all three heads are measured by exactly the same code.
 """
 
@@ -187,6 +187,9 @@ def compare_over_seeds(a: list[float], b: list[float]) -> dict[str, float | bool
     """
     sa, sb = mean_and_spread(a), mean_and_spread(b)
     diff = sa["mean"] - sb["mean"]
+    if min(sa["n"], sb["n"]) < 2:  # one seed has no spread: a difference of means says nothing
+        return {"difference": diff, "welch_t": math.nan, "larger_than_spread": False,
+                "verdict": "no verdict (fewer than 2 seeds: no spread over seeds)"}
     se = math.sqrt((sa["std"] ** 2) / max(sa["n"], 1) + (sb["std"] ** 2) / max(sb["n"], 1))
     t = diff / se if se > 0 else (math.inf if diff else 0.0)
     larger = abs(diff) > (sa["std"] + sb["std"])

@@ -11,7 +11,7 @@ Each task is one file (``SYNTH_SCENE<k>_<instruction>_demo.hdf5``, as LIBERO's o
    regenerated one keeps the first, by OFT's no-op rule);
 3. *lift*: ``lift_steps`` steps straight up in the world (0.1 m), gripper closed, target carried along.
 
-Actions follow DESIGN section 3: ``omega = 0.5 a[3:6]`` rad, ``v = a[0:3]`` controller units, one unit =
+Actions follow docs/conventions.md section 1-2: ``omega = 0.5 a[3:6]`` rad, ``v = a[0:3]`` controller units, one unit =
 ``TRANSLATION_SCALE`` = 0.05 m, applied on the right: ``T_{k+1} = T_k exp(omega, 0.05 v)``. Proprio
 integrates exactly this (ee pos in metres + axis-angle, gripper qpos ``(w, -w)``). Released-layout demos
 also start with up to ``max_leading_noops`` zero actions (LIBERO's demos do), removed in the other layout.

@@ -11,6 +11,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vla_lie_head import policy_dir as policy_dir_files
+
 from .config import ExperimentConfig
 
 POLICY_SUBDIR = "policy"
@@ -32,7 +34,7 @@ class TrainJob:
         return self.run_dir / POLICY_SUBDIR
 
     def done(self) -> bool:
-        return (self.policy_dir / "config.json").is_file()
+        return policy_dir_files.is_policy_dir(self.policy_dir)
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 A geometry owns a *state* of ``state_dim`` numbers per chunk step, which the score head noises and its
 denoiser predicts. The three twist geometries here share the state ``xi = (omega, v)`` (omega in
-radians, rotation first, DESIGN.md section 3) and differ only in the noising map:
+radians, rotation first, docs/conventions.md section 2) and differ only in the noising map:
 
 * ``euclidean``: flat, ``xi + s z``;
 * ``lie``: SE(3) with a right perturbation, ``log(exp(xi) exp(s z))``;

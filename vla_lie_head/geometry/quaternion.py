@@ -3,7 +3,7 @@
 Inside the package quaternions are scalar-first (w, x, y, z). robosuite/LIBERO's ``robot0_eef_quat`` is
 (x, y, z, w): convert at the boundary with :func:`xyzw_to_wxyz`. The matrix -> quaternion map uses the
 largest-pivot (Shepperd) method, which is accurate for every rotation, including angles near pi, and is
-the entry point of the SO(3)/SE(3) logarithms (DESIGN.md section 5; the formulas are in ``_kernels.py``).
+the entry point of the SO(3)/SE(3) logarithms (docs/conventions.md section 10; the formulas are in ``_kernels.py``).
 """
 
 from __future__ import annotations

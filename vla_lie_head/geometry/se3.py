@@ -1,4 +1,4 @@
-"""SE(3) with twists xi = (omega, v) (rotation first, DESIGN.md) and homogeneous (..., 4, 4) matrices.
+"""SE(3) with twists xi = (omega, v) (rotation first, docs/conventions.md section 2) and homogeneous (..., 4, 4) matrices.
 
 exp(xi) = [[exp(omega), J_l(omega) v], [0, 1]];  Ad_(R,p)(omega, v) = (R omega, R v + p x (R omega)),
 so that h exp(xi) h^{-1} = exp(Ad_h xi). Everything is batched over any leading shape, elementwise,

@@ -1,6 +1,6 @@
 """SO(3): hat/vee, exp/log, left Jacobian and its inverse; batched, float32-accurate, autograd-safe.
 
-Numerics (DESIGN.md section 5): coefficients branch on theta^2 with 3-term Taylor series below
+Numerics (docs/conventions.md section 10): coefficients branch on theta^2 with 3-term Taylor series below
 theta = 1e-2; (1 - cos theta) / theta^2 is computed as 2 sin^2(theta/2) / theta^2; the log goes through
 a largest-pivot quaternion; every branch that is not taken gets a safe denominator (double ``where``),
 so values *and* gradients are finite at theta = 0 and near pi. The formulas live in ``_kernels.py``,

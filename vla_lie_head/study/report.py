@@ -14,6 +14,7 @@ from vla_lie_head.utils.config import to_dict
 
 from .config import StudyConfig
 from .report_plots import plot_curves, plot_jitter, plot_task
+from .report_text import render_markdown
 from .stats import compare_heads, mean_std
 
 STOCHASTIC = ("energy_distance", "mode_weight_error", "precision", "coverage")
@@ -48,14 +49,6 @@ def _group(results: list[dict]) -> dict:
     return runs
 
 
-def _fmt(mean: float, std: float | None = None) -> str:
-    def f(x: float) -> str:
-        if not math.isfinite(x):
-            return "n/a"
-        return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.1e}"
-    return f(mean) if std is None else f"{f(mean)} ± {f(std)}"
-
-
 def summarize(cfg: StudyConfig, results: list[dict], truth: dict) -> dict:
     runs = _group(results)
     heads = [h for h in cfg.heads if any(h in runs.get(t, {}) for t in cfg.tasks)]
@@ -81,7 +74,6 @@ def summarize(cfg: StudyConfig, results: list[dict], truth: dict) -> dict:
 
 def write_study_report(cfg: StudyConfig, quick: bool, results: list[dict], truth: dict, notes: list[str],
                        wall_s: float, progress=print) -> Path:
-    from .report_text import render_markdown
 
     out_dir = Path(cfg.output_dir) / ("quick" if quick else "")
     out_dir.mkdir(parents=True, exist_ok=True)

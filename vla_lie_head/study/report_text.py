@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
-from .report import _fmt
 
 COLUMNS = {
     "energy_distance": "energy dist.",
@@ -100,6 +100,14 @@ one of the sampled chunks. *L1 risk*: E|a_pred - a_true| over the pose dims, min
 ||R^T R - I||_F of the rotation before any projection (heads that have one). *val. change*: relative change of the
 validation energy distance over the last quarter of training (near 0: the plateau; see validation_curves.png).
 """
+
+
+def _fmt(mean: float, std: float | None = None) -> str:
+    def f(x: float) -> str:
+        if not math.isfinite(x):
+            return "n/a"
+        return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.1e}"
+    return f(mean) if std is None else f"{f(mean)} ± {f(std)}"
 
 
 def _img(name: str, out_dir: Path, docs_dir: Path | None) -> str:

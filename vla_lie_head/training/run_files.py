@@ -13,6 +13,8 @@ from typing import Any
 
 from accelerate import Accelerator
 
+from vla_lie_head import policy_dir
+
 from .checkpoint import TrainingProgress, latest_checkpoint
 from .config import TrainConfig, config_differences, config_from_yaml_text, config_to_yaml
 from .metrics_log import read_metrics
@@ -48,7 +50,7 @@ def val_history(run_dir: Path) -> list[dict[str, Any]]:
 
 def finished(run_dir: Path, step: int) -> bool:
     """The run ended at ``step``: its policy directory was written from that step."""
-    meta_file = run_dir / POLICY_DIR / "config.json"
+    meta_file = policy_dir.config_path(run_dir / POLICY_DIR)
     try:
         return json.loads(meta_file.read_text()).get("training_steps") == step
     except (OSError, ValueError):
