@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 from vla_lie_head.study.config import load_study_config
@@ -29,6 +30,11 @@ def test_tiny_study_runs_reports_and_resumes(tmp_path):
     messages.clear()
     run_study(cfg, quick=True, progress=messages.append)
     assert any("4 of 4 runs already done, 0 to run" in m for m in messages)
+    assert "Wall time of the invocation that wrote this report" in (out / "summary.md").read_text()
+    # a report-only rewrite ran nothing: it must not state its own (near-zero) wall time as the study's
+    run_study(dataclasses.replace(cfg, report_only=True), quick=True, progress=messages.append)
+    summary = (out / "summary.md").read_text()
+    assert "rewritten from the stored runs" in summary and "Wall time of the invocation" not in summary
 
 
 def test_delta_report_has_the_exact_denoiser_row(tmp_path):
