@@ -68,10 +68,16 @@ class ChunkTask(StudyTask):
         return Scenes(obs, {"screws": np.stack(modes, 1), "p": p, "R": R, "R_goal": R_goal,
                             "p_goal": p_goal, "weights": weights})
 
-    def _max_translation(self, scenes: Scenes) -> np.ndarray:
-        s = np.linspace(0, 1, 33)
-        _, dp = self._path(scenes.params["screws"][:, :, None], scenes.params["p"][:, None, None], s[None, None])
-        return np.abs(dp).max(axis=(1, 2, 3))
+    def _max_translation(self, scenes: Scenes, block: int = 1024) -> np.ndarray:
+        """The largest |dp| component along each scene's two screws (33 points), in blocks of scenes: large
+        temporaries cost more in fresh memory pages than in arithmetic here."""
+        s = np.linspace(0, 1, 33)[None, None]
+        screws, p = scenes.params["screws"], scenes.params["p"]
+        out = np.empty(len(scenes))
+        for i in range(0, len(scenes), block):
+            _, dp = self._path(screws[i:i + block, :, None], p[i:i + block, None, None], s)
+            out[i:i + block] = np.abs(dp).max(axis=(1, 2, 3))
+        return out
 
     def draw_scenes(self, n: int, rng: np.random.Generator) -> Scenes:
         c = self.cfg
