@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from vla_lie_head.study.budget import budget_rows, load_runs, render
+from vla_lie_head.study.budget import budget_rows, load_runs, ranking_rows, render
 
 
 def _write(root, task, head, seed, steps, ed):
@@ -28,3 +28,18 @@ def test_budget_rows_flag_only_changes_beyond_two_seed_stds(tmp_path):
     assert rows[("lie", "precision")]["change_in_stds"] == 0.0        # no spread, no change: not moved
     text = render(list(rows.values()), 1000, 2000)
     assert "2000 steps against the seed spread at 1000 steps" in text and "| euclidean | energy dist." in text
+
+
+def test_rankings_say_whether_the_best_head_changes_with_the_budget(tmp_path):
+    base, longer = tmp_path / "base", tmp_path / "long"
+    for seed in range(3):
+        _write(base, "chunk", "euclidean", seed, 1000, 0.30 + 0.01 * seed)   # best at the base budget
+        _write(base, "chunk", "lie", seed, 1000, 0.40 + 0.01 * seed)
+    _write(longer, "chunk", "euclidean", 0, 4000, 0.28)
+    _write(longer, "chunk", "lie", 0, 4000, 0.20)                            # best at the longer one
+    rows = budget_rows(load_runs(base), load_runs(longer))
+    ed = [r for r in rows if r["metric"] == "energy_distance"]
+    assert {r["head"]: r["base_same_seeds_mean"] for r in ed} == {"euclidean": 0.30, "lie": 0.40}
+    (rank,) = [r for r in ranking_rows(rows) if r["metric"] == "energy_distance"]
+    assert rank["base"] == ["euclidean", "lie"] and rank["longer"] == ["lie", "euclidean"] and not rank["same_best"]
+    assert "| chunk | energy dist. | euclidean > lie | euclidean > lie | lie > euclidean | **no** |" in render(rows, 1000, 4000)

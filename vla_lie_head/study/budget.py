@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .report import plateau_change
+from .stats import HIGHER_IS_BETTER
 
 METRICS = {"energy_distance": "energy dist.", "precision": "precision D", "coverage": "coverage",
            "mode_weight_error": "mode-weight err.", "success_rate": "closed-loop success"}
@@ -55,12 +56,42 @@ def budget_rows(base: dict, longer: dict, metrics=tuple(METRICS)) -> list[dict]:
             std = float(np.std(b, ddof=1))
             change = float(np.mean(g) - np.mean(b))
             z = change / std if std > 0 else (0.0 if change == 0 else math.copysign(math.inf, change))
+            seeds = {r["seed"] for r in longer[key]}
+            same = [r["metrics"][m] for r in base[key] if m in r["metrics"] and r["seed"] in seeds] or b
             rows.append({"task": key[0], "head": key[1], "metric": m, "base_mean": float(np.mean(b)),
+                         "base_same_seeds_mean": float(np.mean(same)),
                          "base_std": std, "base_n": len(b), "long_mean": float(np.mean(g)), "long_n": len(g),
                          "long_seeds": sorted(r["seed"] for r in longer[key]), "change_in_stds": z,
                          "moved": bool(abs(z) > MOVED_IN_STDS),
                          "long_plateau_change": float(np.mean([r["metrics"]["plateau_change"] for r in longer[key]]))})
     return rows
+
+
+def ranking_rows(rows: list[dict]) -> list[dict]:
+    """Per task and metric, the heads best-first at each budget (by mean over seeds), and the base order on
+    the longer runs' seeds only (the same training seeds at both budgets: the order's change with budget
+    without the change of seeds)."""
+    out = []
+    for task, metric in dict.fromkeys((r["task"], r["metric"]) for r in rows):
+        sel = [r for r in rows if r["task"] == task and r["metric"] == metric]
+        sign = -1.0 if metric in HIGHER_IS_BETTER else 1.0
+        def order(key: str) -> list[str]:
+            return [r["head"] for r in sorted(sel, key=lambda r: sign * r[key])]
+        out.append({"task": task, "metric": metric, "base": order("base_mean"),
+                    "base_same_seeds": order("base_same_seeds_mean"), "longer": order("long_mean"),
+                    "same_best": order("base_mean")[0] == order("long_mean")[0]})
+    return out
+
+
+def render_rankings(rankings: list[dict]) -> list[str]:
+    lines = ["## Rankings at both budgets", "", "Heads best-first by mean over seeds; *base, same seeds*: the base "
+             "budget's order over only the seeds that the longer runs have.", "",
+             "| task | metric | base (all seeds) | base, same seeds | longer | same best |", "|---|---|---|---|---|---|"]
+    for r in rankings:
+        lines.append(f"| {r['task']} | {METRICS.get(r['metric'], r['metric'])} | {' > '.join(r['base'])} | "
+                     f"{' > '.join(r['base_same_seeds'])} | {' > '.join(r['longer'])} | "
+                     f"{'yes' if r['same_best'] else '**no**'} |")
+    return lines + [""]
 
 
 def render(rows: list[dict], base_steps: int | None, long_steps: int | None) -> str:
@@ -84,6 +115,8 @@ def render(rows: list[dict], base_steps: int | None, long_steps: int | None) -> 
         lines += ["", f"{moved} of {total} head-metric pairs moved by more than {MOVED_IN_STDS:g} seed stds.", ""]
     if not rows:
         lines.append("(no (task, head) pair has runs at both budgets)")
+    else:
+        lines += render_rankings(ranking_rows(rows))
     return "\n".join(lines) + "\n"
 
 
