@@ -41,5 +41,17 @@ def test_rankings_say_whether_the_best_head_changes_with_the_budget(tmp_path):
     ed = [r for r in rows if r["metric"] == "energy_distance"]
     assert {r["head"]: r["base_same_seeds_mean"] for r in ed} == {"euclidean": 0.30, "lie": 0.40}
     (rank,) = [r for r in ranking_rows(rows) if r["metric"] == "energy_distance"]
-    assert rank["base"] == ["euclidean", "lie"] and rank["longer"] == ["lie", "euclidean"] and not rank["same_best"]
+    assert rank["base"] == [["euclidean"], ["lie"]] and rank["longer"] == [["lie"], ["euclidean"]]
+    assert not rank["same_best"]
     assert "| chunk | energy dist. | euclidean > lie | euclidean > lie | lie > euclidean | **no** |" in render(rows, 1000, 4000)
+
+
+def test_rankings_join_equal_means_and_a_shared_best_counts_as_the_same(tmp_path):
+    base, longer = tmp_path / "base", tmp_path / "long"
+    for seed in range(2):
+        _write(base, "chunk", "euclidean", seed, 1000, 0.30)
+        _write(base, "chunk", "lie", seed, 1000, 0.40)
+        _write(longer, "chunk", "euclidean", seed, 4000, 0.20)
+        _write(longer, "chunk", "lie", seed, 4000, 0.20)
+    (rank,) = [r for r in ranking_rows(budget_rows(load_runs(base), load_runs(longer))) if r["metric"] == "energy_distance"]
+    assert rank["longer"] == [["euclidean", "lie"]] and rank["same_best"]

@@ -67,29 +67,46 @@ def budget_rows(base: dict, longer: dict, metrics=tuple(METRICS)) -> list[dict]:
     return rows
 
 
+def _ranked(sel: list[dict], key: str, sign: float) -> list[list[str]]:
+    """Heads best-first as groups of equal means (e.g. several heads at closed-loop success 1.0)."""
+    groups: list[list[str]] = []
+    last = None
+    for r in sorted(sel, key=lambda r: sign * r[key]):
+        if last is not None and abs(r[key] - last) <= 1e-9:
+            groups[-1].append(r["head"])
+        else:
+            groups.append([r["head"]])
+        last = r[key]
+    return groups
+
+
 def ranking_rows(rows: list[dict]) -> list[dict]:
     """Per task and metric, the heads best-first at each budget (by mean over seeds), and the base order on
     the longer runs' seeds only (the same training seeds at both budgets: the order's change with budget
-    without the change of seeds)."""
+    without the change of seeds). ``same_best``: a head is among the best at both budgets."""
     out = []
     for task, metric in dict.fromkeys((r["task"], r["metric"]) for r in rows):
         sel = [r for r in rows if r["task"] == task and r["metric"] == metric]
         sign = -1.0 if metric in HIGHER_IS_BETTER else 1.0
-        def order(key: str) -> list[str]:
-            return [r["head"] for r in sorted(sel, key=lambda r: sign * r[key])]
-        out.append({"task": task, "metric": metric, "base": order("base_mean"),
-                    "base_same_seeds": order("base_same_seeds_mean"), "longer": order("long_mean"),
-                    "same_best": order("base_mean")[0] == order("long_mean")[0]})
+        base, longer = _ranked(sel, "base_mean", sign), _ranked(sel, "long_mean", sign)
+        out.append({"task": task, "metric": metric, "base": base, "longer": longer,
+                    "base_same_seeds": _ranked(sel, "base_same_seeds_mean", sign),
+                    "same_best": bool(set(base[0]) & set(longer[0]))})
     return out
+
+
+def _order(groups: list[list[str]]) -> str:
+    return " > ".join(" = ".join(g) for g in groups)
 
 
 def render_rankings(rankings: list[dict]) -> list[str]:
     lines = ["## Rankings at both budgets", "", "Heads best-first by mean over seeds; *base, same seeds*: the base "
-             "budget's order over only the seeds that the longer runs have.", "",
+             "budget's order over only the seeds that the longer runs have; `=` joins equal means; *same best*: a head is "
+             "among the best at both budgets.", "",
              "| task | metric | base (all seeds) | base, same seeds | longer | same best |", "|---|---|---|---|---|---|"]
     for r in rankings:
-        lines.append(f"| {r['task']} | {METRICS.get(r['metric'], r['metric'])} | {' > '.join(r['base'])} | "
-                     f"{' > '.join(r['base_same_seeds'])} | {' > '.join(r['longer'])} | "
+        lines.append(f"| {r['task']} | {METRICS.get(r['metric'], r['metric'])} | {_order(r['base'])} | "
+                     f"{_order(r['base_same_seeds'])} | {_order(r['longer'])} | "
                      f"{'yes' if r['same_best'] else '**no**'} |")
     return lines + [""]
 
