@@ -1,4 +1,4 @@
-"""What a run directory holds between runs: its checks, its saved config, its validation history.
+"""What a run directory holds between runs: its checks, its lock, its saved config, its validation history.
 
 Kept apart from the loop (``trainer.py``) so the loop reads as its steps.
 """
@@ -14,8 +14,9 @@ from typing import Any
 from accelerate import Accelerator
 
 from vla_lie_head import policy_dir
+from vla_lie_head.utils.lock import PathLock
 
-from .checkpoint import TrainingProgress, latest_checkpoint
+from .checkpoint import TrainingProgress, latest_checkpoint, resume_candidates
 from .config import TrainConfig, config_differences, config_from_yaml_text, config_to_yaml
 from .metrics_log import read_metrics
 
@@ -32,6 +33,25 @@ def check_run_dir(cfg: TrainConfig, resume: str | None) -> None:
             f"{run_dir} already holds checkpoints; pass --resume to continue that run, or pick another "
             "run.run_name / run.output_dir"
         )
+
+
+def run_dir_lock(run_dir: Path) -> PathLock:
+    """The run directory's lock (not taken yet): one trainer per run directory."""
+    return PathLock(run_dir / LOCK_FILE, "run directory", " or pick another run.run_name / --run-dir")
+
+
+def check_before_start(cfg: TrainConfig, resume: str | None) -> list[Path]:
+    """What every process checks before it builds anything (the run directory locked): no fresh run on
+    finished work, a ``resume`` that names something to load. Returns the checkpoints ``resume`` may load."""
+    check_run_dir(cfg, resume)
+    return resume_candidates(resume, cfg.run_dir) if resume is not None else []
+
+
+def check_before_launch(cfg: TrainConfig, resume: str | None) -> None:
+    """The checks a launch's processes start with, run in one process before any launcher: the lock is
+    taken (so a run directory in use is refused) and released, and ``check_before_start`` runs under it."""
+    with run_dir_lock(cfg.run_dir):
+        check_before_start(cfg, resume)
 
 
 def nan_message(step: int, loss: float, head: str, run_dir: Path) -> str:

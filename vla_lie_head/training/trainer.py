@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from vla_lie_head.utils.lock import LockedError, PathLock
 
-from .checkpoint import TrainingProgress, install_checkpoint_hooks, load_first_readable, resume_candidates, save_checkpoint
+from .checkpoint import TrainingProgress, install_checkpoint_hooks, load_first_readable, save_checkpoint
 from .config import TrainConfig
 from .data_setup import build_datasets, build_loaders
 from .metrics_log import MetricsLogger, truncate_metrics
@@ -35,9 +35,10 @@ from .run_files import (
     POLICY_DIR,
     Averages,
     batch_stream,
-    check_run_dir,
+    check_before_start,
     finished,
     nan_message,
+    run_dir_lock,
     val_history,
     write_config,
 )
@@ -87,8 +88,7 @@ def _lock_run_dir(accelerator: Accelerator, run_dir: Path) -> PathLock | None:
     lock, refusal = None, None
     if accelerator.is_main_process:
         try:
-            lock = PathLock(run_dir / LOCK_FILE, "run directory",
-                            " or pick another run.run_name / --run-dir").acquire()
+            lock = run_dir_lock(run_dir).acquire()
         except LockedError as err:
             refusal = str(err)
     if accelerator.num_processes > 1:
@@ -139,8 +139,8 @@ class _Training:
     def build(self, resume: str | None) -> None:
         """Check the run directory, then the data, the policy, the optimizer; prepared by accelerate."""
         cfg, acc = self.cfg, self.acc
-        check_run_dir(cfg, resume)  # on every process: one process raising alone would leave the others waiting
-        self.candidates = resume_candidates(resume, self.run_dir) if resume is not None else []
+        # on every process: one process raising alone would leave the others waiting
+        self.candidates = check_before_start(cfg, resume)
         self.checkpoint = self.candidates[0] if self.candidates else None
         acc.wait_for_everyone()
         set_seed(cfg.seed)  # identical model init on every process
