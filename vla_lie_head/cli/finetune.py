@@ -6,8 +6,10 @@ Examples:
   vla-finetune --head l1 --set optim.max_steps=50                   # the installed command
   accelerate launch scripts/finetune.py --head lie --resume         # continue from the latest checkpoint
   python scripts/finetune.py --export runs/lie-seed7/checkpoints/step_00000500   # a checkpoint -> a policy dir
-  accelerate launch --config_file configs/accelerate/cpu_2proc.yaml scripts/finetune.py --head lie \\
+  vla-finetune --launch configs/accelerate/cpu_2proc.yaml --head lie \\
       --set run.run_name=lie-seed7-2proc                            # two CPU processes (gloo), no GPU needed
+  accelerate launch --config_file configs/accelerate/cpu_2proc.yaml scripts/finetune.py --head lie \\
+      --set run.run_name=lie-seed7-2proc                            # the same under plain accelerate launch
   accelerate launch --config_file configs/accelerate/ddp.yaml scripts/finetune.py \\
       --config configs/libero_long_lie.yaml                         # OFT's LIBERO-Long recipe on 8 GPUs
 
@@ -15,6 +17,9 @@ Overrides: any config field as key.sub=value (value parsed as YAML, checked agai
 with --set or positionally, e.g. `optim.lr=1e-4 run.save_every=500 data.data_dir=/data/libero_10`.
 Sections: policy (backbone, head), data, loader, optim, run, seed, heads.<name> (per-head tweaks applied
 when that head is chosen). --seed and --run-dir are shorthands for seed=N and run.output_dir/run.run_name.
+--launch CONFIG checks the config and the run directory in this process, then starts
+`accelerate launch --config_file CONFIG` on the same arguments: a refusal is its one line, with any number
+of processes (vla_lie_head/cli/front_end.py).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from vla_lie_head.training.checkpoint import CheckpointError
 from vla_lie_head.utils.config import flag_override
 
 from .common import add_set_option, error_text, is_first_process
+from .front_end import launch
 from .launch import end_launch_quietly
 
 DEFAULT_HEAD = "lie"  # the bare run's head (configs/default.yaml names no head)
@@ -54,6 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write a policy directory from a checkpoint (or a run directory's latest) and exit; "
                         "evaluate it with eval_libero.py --policy")
     p.add_argument("--out", help="with --export: the policy directory (default: <run_dir>/policy-step_XXXXXXXX)")
+    p.add_argument("--launch", metavar="CONFIG",
+                   help="check the config and the run directory here, then run the training under `accelerate "
+                        "launch --config_file CONFIG` (e.g. configs/accelerate/cpu_2proc.yaml); a refusal is one "
+                        "line and no launcher starts")
     p.add_argument("overrides_pos", nargs="*", metavar="KEY=VALUE", help="config overrides")
     return p
 
@@ -71,16 +81,28 @@ def overrides_of(args: argparse.Namespace) -> list[str]:
     return out + list(args.overrides) + list(args.overrides_pos)
 
 
-def _run(args: argparse.Namespace) -> int:
+def _config(args: argparse.Namespace):
+    from vla_lie_head.training import build_train_config
+
+    head = args.head if args.head is not None or args.config is not None else DEFAULT_HEAD
+    return build_train_config(args.config, head=head, overrides=overrides_of(args))
+
+
+def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    if args.launch is not None:
+        if args.export or args.print_config:
+            raise ValueError("--launch starts a training run; --export and --print-config run without it")
+        from vla_lie_head.training.run_files import check_before_launch
+
+        return launch(args.launch, argv, check=lambda: check_before_launch(_config(args), args.resume))
     if args.export:
         from vla_lie_head.training.export import export_checkpoint
 
         print(f"policy directory: {export_checkpoint(args.export, args.out)}")
         return 0
-    from vla_lie_head.training import build_train_config, config_to_yaml, summarize, train
+    from vla_lie_head.training import config_to_yaml, summarize, train
 
-    head = args.head if args.head is not None or args.config is not None else DEFAULT_HEAD
-    cfg = build_train_config(args.config, head=head, overrides=overrides_of(args))
+    cfg = _config(args)
     if args.print_config:
         print(config_to_yaml(cfg))
         return 0
@@ -94,10 +116,12 @@ def _run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Configuration and input problems: one line and exit 2 (the run directory untouched); a diverged
     loss: one line and exit 1. In a multi-process launch every rank meets the same refusal; rank 0 says
-    it, and a launch ends without the launcher's traceback (``launch.end_launch_quietly``)."""
+    it, and a launch ends without the launcher's traceback (``launch.end_launch_quietly``). With
+    ``--launch`` the refusals are met here, before any launcher (``front_end``)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
     try:
-        return _run(args)
+        return _run(args, argv)
     except EXPECTED_ERRORS as err:
         if is_first_process():
             print(f"finetune: error: {error_text(err)}", file=sys.stderr)
@@ -107,3 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"finetune: error: {error_text(err)}", file=sys.stderr)
         end_launch_quietly(1)
         return 1
+
+
+if __name__ == "__main__":  # `python -m vla_lie_head.cli.finetune`: what `--launch` starts under the launcher
+    raise SystemExit(main())
