@@ -9,9 +9,13 @@ A refusal is its one line and exit 2, and no launcher starts. Otherwise it start
 ``accelerate launch --config_file CONFIG -m vla_lie_head.cli.finetune <the other arguments>`` and exits
 with that command's code (a signal's death as 128 + the signal, as a shell reports it).
 
-* The launcher runs with ``LOGLEVEL=ERROR`` unless ``LOGLEVEL`` is set: torchrun's two lines are warnings,
-  so a refusal the processes still meet (the directory taken between the check and their start) is one
-  line too; it ends with 143 there, as under plain ``accelerate launch``.
+* The launcher's environment silences torchrun's two lines, both warnings of the launcher process
+  (``QUIET_LAUNCHER``; each variable only where it is not set already): "Received 15 death signal" is
+  logged by an elastic logger whose level is ``LOGLEVEL``, "Sending process N closing signal SIGTERM" by
+  ``torch.distributed.elastic.multiprocessing.api``, whose level follows ``TORCH_LOGS`` (``-module``: ERROR;
+  that one module only, other ``torch.distributed`` warnings still show). So a refusal the processes
+  still meet (the directory taken between the check and their start) is one line too; it ends with 143
+  there, as under plain ``accelerate launch``.
 * Signals: the launcher stays in the terminal's process group, so Ctrl-C (SIGINT) and a closed terminal
   (SIGHUP) reach it directly and the front-end only waits for it; SIGTERM to the front-end is passed on
   to the launcher, which stops its processes as it does on its own SIGTERM.
@@ -28,6 +32,7 @@ from collections.abc import Callable, Sequence
 
 MODULE = "vla_lie_head.cli.finetune"
 FLAG = "--launch"
+QUIET_LAUNCHER = {"LOGLEVEL": "ERROR", "TORCH_LOGS": "-torch.distributed.elastic.multiprocessing.api"}
 
 
 def without_launch(argv: Sequence[str]) -> list[str]:
@@ -77,10 +82,8 @@ def launch_command(config: str, args: Sequence[str]) -> list[str]:
 
 
 def launch_env(environ: dict[str, str] | None = None) -> dict[str, str]:
-    """The launcher's environment: this one, with ``LOGLEVEL=ERROR`` unless it sets ``LOGLEVEL``."""
-    env = dict(os.environ if environ is None else environ)
-    env.setdefault("LOGLEVEL", "ERROR")
-    return env
+    """The launcher's environment: this one, with each of ``QUIET_LAUNCHER`` that it does not set."""
+    return {**QUIET_LAUNCHER, **(os.environ if environ is None else environ)}
 
 
 def run_launcher(cmd: Sequence[str], env: dict[str, str]) -> int:

@@ -10,7 +10,10 @@ several. Both launchers stop quietly on SIGTERM instead (``accelerate launch`` t
 * several (torchrun): every rank meets the same refusal; ranks other than 0 exit cleanly, and rank 0,
   once they are gone, sends SIGTERM to torchrun. torchrun still logs two lines (that it received the
   signal, and that it passes it on to rank 0, which cannot exit first: torchrun would count that exit
-  as the failure it reports).
+  as the failure it reports). They are warnings of torch.distributed.elastic's loggers in the launcher
+  process, out of the ranks' reach; ``front_end.QUIET_LAUNCHER`` in the launcher's environment silences
+  them. ``vla-finetune --launch CONFIG`` (``front_end.py``) meets the refusals before any launcher starts
+  and runs the launcher with that environment, so a refusal is one line there with any number of processes.
 
 Outside a launcher (``python scripts/finetune.py``, ``vla-finetune``) nothing changes: exit code 2 (or 1).
 """
