@@ -13,6 +13,7 @@ throughput at 16 clients over in-process batch 16 (target >= 0.8), the batching 
 1), and the per-request overhead beyond the model call: client latency at one client minus the model
 time the server measured for that request (target < 5 ms), and minus an in-process batch-1 call;
 CPU-time ratios beside the wall-clock ones (the load of a shared machine distorts the latter), the
+server's system CPU and minor page faults per chunk (and the in-process calls' faults), the
 1-minute load average, and the server's own count of why each batch closed. Every number is the
 median over ``--repeats`` rounds; each round's ratios are listed too.
 
@@ -145,22 +146,30 @@ def _autogroup() -> str | None:
 
 def _cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process so far (Linux /proc); immune to how loaded the machine is."""
+    return sum(_proc_stat(pid)[:2])
+
+
+def _proc_stat(pid: int) -> tuple[float, float, int]:
+    """User CPU s, system CPU s and minor page faults of a process so far (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick, int(fields[7])
 
 
 def in_process(policy, obs: list[dict], batch: int, calls: int) -> dict:
     b = _as_batch(obs[:batch])
     policy.predict_action_chunk(b)
     times = []
-    cpu0 = time.process_time()
+    cpu0, faults0 = time.process_time(), _proc_stat(os.getpid())[2]
     for _ in range(calls):
         t0 = time.perf_counter()
         policy.predict_action_chunk(b)
         times.append(time.perf_counter() - t0)
     cpu = (time.process_time() - cpu0) / (calls * batch)
+    faults = (_proc_stat(os.getpid())[2] - faults0) / (calls * batch)
     ms = 1000 * float(np.median(times))
-    return {"batch": batch, "ms_per_call": ms, "chunks_per_s": batch * 1000 / ms, "cpu_ms_per_chunk": 1000 * cpu}
+    return {"batch": batch, "ms_per_call": ms, "chunks_per_s": batch * 1000 / ms, "cpu_ms_per_chunk": 1000 * cpu,
+            "page_faults_per_chunk": faults}
 
 
 def _client_loop(conn, obs: list[dict], first: int, requests: int, out: dict) -> None:
@@ -229,11 +238,12 @@ class ClientWorkers:
             self._ask(p, json.dumps({"clients": ids, "requests": requests}))
         for p, _ in groups:
             assert self._line(p).strip() == "ready"
-        cpu_server = _cpu_s(server_pid)
+        before = _proc_stat(server_pid)
         for p, _ in groups:
             self._ask(p, "go")
         outs = [json.loads(self._line(p)) for p, _ in groups]
-        cpu_server = _cpu_s(server_pid) - cpu_server
+        after = _proc_stat(server_pid)
+        cpu_server = after[0] + after[1] - before[0] - before[1]
         wall = max(o["end"] for o in outs) - min(o["start"] for o in outs)
         all_ms = 1000 * np.asarray([x for o in outs for x in o["lat"]])
         extra = all_ms - np.asarray([x for o in outs for x in o["infer"]])
@@ -243,6 +253,8 @@ class ClientWorkers:
                 "mean_batch": float(np.mean([x for o in outs for x in o["sizes"]])),
                 "beyond_model_p50_ms": float(np.percentile(extra, 50)),
                 "server_cpu_ms_per_chunk": 1000 * cpu_server / n,
+                "server_sys_cpu_ms_per_chunk": 1000 * (after[1] - before[1]) / n,
+                "server_page_faults_per_chunk": (after[2] - before[2]) / n,
                 "client_cpu_ms_per_chunk": 1000 * sum(o["cpu_s"] for o in outs) / n}
 
     def close(self) -> None:

@@ -106,6 +106,26 @@ def _torch_threads(requested: int | None) -> int | None:
     return n
 
 
+def _keep_freed_memory() -> bool:
+    """glibc: keep freed memory in the process instead of handing it back to the kernel at every free.
+
+    By default glibc returns the top of a heap to the kernel once more than 128 KiB of it are free, and
+    serves allocations above an adaptive threshold with fresh mmaps. A server that frees a batch's
+    activations and a stream of 400 KB messages every few ms then faults every page back in on the next
+    batch: measured with the l1 tiny policy and 16 LIBERO-sized clients, 100 to 240 page faults per
+    chunk in the model thread (0.3 to 0.4 ms of system CPU per chunk, 5 to 6 ms per batch of 16), none
+    with these settings. The price is that the process keeps its peak heap. Elsewhere (no glibc) this
+    does nothing."""
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+    return bool(mallopt(m_mmap_threshold, 32 * 2**20)) and bool(mallopt(m_trim_threshold, 512 * 2**20))
+
+
 async def _run(server: PolicyServer) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):  # the loop's handlers wake its selector from any thread
@@ -131,6 +151,8 @@ def _main(a: argparse.Namespace, stop: _Stop) -> int:
     try:
         config = ServerConfig(host=a.host, port=a.port, max_batch=a.max_batch, max_wait_ms=a.max_wait_ms,
                               max_message_bytes=int(a.max_message_mb * 2**20), token=_token(a), seed=a.seed)
+        if sys.platform.startswith("linux") and _keep_freed_memory():
+            log.info("malloc: freed memory is kept for reuse (mmap threshold 32 MiB, trim threshold 512 MiB)")
         log.info("loading the policy %s (SIGTERM now: exit without serving)", a.policy)
         lp = load_policy(a.policy, a.device, a.name, a.group, a.training_seed)
         threads = _torch_threads(a.torch_threads)
