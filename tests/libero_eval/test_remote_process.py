@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import platform
 import signal
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from libero_eval.policies import ZeroPolicy, load_policy
+from libero_eval.remote import cli
 from libero_eval.remote.client import RemotePolicy, ServerRefused
 from libero_eval.remote.codec import packb, unpackb
 from tests.libero_eval.serving_helpers import ROOT, ServerProcess, observation, serve_in_thread, tiny_policy
@@ -136,3 +138,10 @@ def test_a_harness_batch_shares_a_model_call_with_another_client():
         reply = unpackb(other.recv(timeout=30))
         other.close()
     assert out.shape == (2, 8, 7) and reply["server_timing"]["batch_size"] == 3
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc", reason="glibc only")
+def test_the_server_process_keeps_freed_memory_under_glibc():
+    """``vla-serve`` sets glibc's mmap and trim thresholds before loading the policy (page faults per chunk:
+    150-170 without, 2-5 with, in bench_serve); mallopt returns 1 for each setting it accepts."""
+    assert cli._keep_freed_memory() is True
