@@ -15,7 +15,7 @@ time the server measured for that request (target < 5 ms), and minus an in-proce
 CPU-time ratios beside the wall-clock ones (the load of a shared machine distorts the latter), the
 server's system CPU and minor page faults per chunk (and the in-process calls' faults), the
 1-minute load average, and the server's own count of why each batch closed. Every number is the
-median over ``--repeats`` rounds; each round's ratios are listed too.
+median over ``--repeats`` rounds, after ``--warmup-rounds`` discarded ones; each round's ratios are listed too.
 
   nice python benchmarks/bench_serve.py --heads l1 lie --repeats 3 --out results/bench/serve.json
 """
@@ -275,7 +275,7 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
     policy = VLAPolicy(cfg, _stats())
     rng = np.random.default_rng(0)
     obs = [observation(rng, seed=i, side=a.image_size) for i in range(64)]
-    rounds = []
+    rounds, warm = [], []
     with tempfile.TemporaryDirectory() as tmp:
         policy.save_pretrained(Path(tmp) / "policy")
         server = ServerProcess(str(Path(tmp) / "policy"), "--max-batch", str(a.max_batch),
@@ -283,7 +283,7 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
         load_before = os.getloadavg()
         workers = ClientWorkers(server.url, min(a.client_processes, max(a.clients)), a.image_size)
         try:
-            for _ in range(a.repeats):
+            for k in range(a.warmup_rounds + a.repeats):
                 r = {"in_process": {b: in_process(policy, obs, b, a.calls) for b in (1, a.max_batch)},
                      "server": {n: workers.run(n, a.requests, server.proc.pid) for n in a.clients}}
                 again = in_process(policy, obs, a.max_batch, a.calls)  # the load drifts: bracket the server runs
@@ -291,14 +291,19 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
                 hi["ms_per_call"] = (hi["ms_per_call"] + again["ms_per_call"]) / 2
                 hi["chunks_per_s"] = a.max_batch * 1000 / hi["ms_per_call"]
                 hi["cpu_ms_per_chunk"] = (hi["cpu_ms_per_chunk"] + again["cpu_ms_per_chunk"]) / 2
-                rounds.append(r)
+                (rounds if k >= a.warmup_rounds else warm).append(r)
         finally:
             workers.close()
             counters = server.stop()
     out = summarize(rounds, a)
+    if warm:  # shown, not counted
+        out["warmup_per_round"] = summarize(warm, a)["per_round"]
     out["server_counters"] = counters  # over all rounds, warm-up requests included
     out["load_average_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
     return out
+
+
+_SIDES = ("in_process_batch_ms_per_call", "server_chunks_per_s", "server_mean_batch")  # per round, not ratios
 
 
 def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
@@ -313,6 +318,10 @@ def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
         "in_process_cpu_over_server_cpu": r["in_process"][hi]["cpu_ms_per_chunk"] / r["server"][n_hi]["server_cpu_ms_per_chunk"],
         "cpu_overhead_ms_per_request": r["server"][n_lo]["server_cpu_ms_per_chunk"] + r["server"][n_lo]["client_cpu_ms_per_chunk"]
         - r["in_process"][1]["cpu_ms_per_chunk"],
+        # the two sides of the headline ratio, so that a round's spread shows which side moved
+        "in_process_batch_ms_per_call": r["in_process"][hi]["ms_per_call"],
+        "server_chunks_per_s": r["server"][n_hi]["chunks_per_s"],
+        "server_mean_batch": r["server"][n_hi]["mean_batch"],
     } for r in rounds]
 
     def med(f):
@@ -324,7 +333,7 @@ def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
         "in_process": {str(b): {k: med(lambda r, b=b, k=k: r["in_process"][b][k]) for k in r0["in_process"][b]}
                        for b in (1, hi)},
         "server": {str(n): {k: med(lambda r, n=n, k=k: r["server"][n][k]) for k in r0["server"][n]} for n in a.clients},
-        "ratios": {k: float(np.median([p[k] for p in per_round])) for k in per_round[0]},
+        "ratios": {k: float(np.median([p[k] for p in per_round])) for k in per_round[0] if k not in _SIDES},
         "per_round": per_round,
     }
 
@@ -336,6 +345,10 @@ def main() -> None:
     p.add_argument("--requests", type=int, default=8, help="requests per client per round")
     p.add_argument("--calls", type=int, default=8, help="in-process calls per batch size per round")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--warmup-rounds", type=int, default=1,
+                   help="whole rounds run first and discarded: during the first, the client processes are still "
+                        "starting and slow the in-process baseline (measured: its batch-16 call 2-3x slower, so the "
+                        "first round's ratio came out above 1 and pulled the median up)")
     p.add_argument("--image-size", type=int, default=256, help="camera side the clients send (LIBERO: 256)")
     p.add_argument("--max-batch", type=int, default=16)
     p.add_argument("--max-wait-ms", type=float, default=10.0, help="the server's default")
@@ -352,7 +365,7 @@ def main() -> None:
     out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes, "autogroup": _autogroup(),
            "torch_threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
-           "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "targets": {
+           "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "warmup_rounds": a.warmup_rounds, "targets": {
                "server_vs_in_process_batch": ">= 0.8", "overhead_beyond_model_ms": "< 5"},
            "load_average_1min_at_start": os.getloadavg()[0],
            "heads": {h: bench_head(h, a) for h in a.heads}}
