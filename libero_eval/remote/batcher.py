@@ -4,7 +4,9 @@ When is a batch closed? As soon as it is full (``max_batch`` items); or no open 
 to it (every connection already has a request queued or in the model: openpi's protocol is one
 request, one reply, so waiting longer gains nothing); or ``max_wait_s`` has passed since the batch
 could first have started: since its oldest request if the model was free then, else since the model
-became free. The last clause is what keeps batches full under load. Counted from the oldest request
+became free and the chunks it computed were sent (``answered``: the clients cannot send again before
+their reply is out, and writing 16 replies takes the event loop a few ms that are not the clients').
+The last clause is what keeps batches full under load. Counted from the oldest request
 alone, the requests that queued while the model ran are already "late" when it frees and go at once
 as a partial batch, while the clients of the batch just answered are a few ms from sending again; N
 closed-loop clients then settle into two alternating half batches for good (measured: 16 clients,
@@ -92,6 +94,12 @@ class Batcher:
             self._release(p)
         self._event.set()
 
+    def answered(self) -> None:
+        """A client's chunks have just been sent (called by the server after the write): it may send again
+        from now, so a batch that could take it waits ``max_wait_s`` from here. Only chunk replies count
+        (they follow a finished batch), so no client can keep a batch waiting by sending bad requests."""
+        self._model_free_at = max(self._model_free_at, time.perf_counter())
+
     def notify(self) -> None:
         """A connection opened or closed: a waiting batch may now be complete."""
         self._event.set()
@@ -136,13 +144,11 @@ class Batcher:
 
     async def _gather(self) -> str:
         """Wait, within the deadline, until the batch is full or nobody else could join; says why it closed."""
-        if not self._live():
-            return "empty"
-        deadline = max(self.queue[0][0].arrived, self._model_free_at) + self.max_wait_s
         while True:
             n = self._live()
             if n == 0:
                 return "empty"
+            deadline = max(self.queue[0][0].arrived, self._model_free_at) + self.max_wait_s
             if n >= self.max_batch:
                 return "full"
             if self._closing:

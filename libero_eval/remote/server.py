@@ -144,6 +144,8 @@ class PolicyServer:
                     try:
                         await ws.send(reply)
                         self.counts["replies"] += 1
+                        if isinstance(reply, bytes):  # chunks (an error reply is text)
+                            self.batcher.answered()
                     except ConnectionClosed:
                         self.counts["replies_dropped"] += 1
                         return
