@@ -156,8 +156,9 @@ class Batcher:
             if not self._could_grow():
                 return "all_waiting"
             left = deadline - time.perf_counter()
-            if left <= 0 or not await self._wait(left):
+            if left <= 0:
                 return "max_wait"
+            await self._wait(left)  # then look again: the deadline may have moved (``answered``)
 
     async def run(self) -> None:
         loop = asyncio.get_running_loop()

@@ -129,3 +129,32 @@ def test_close_answers_what_is_queued_without_waiting_for_more():
         assert [p.outputs[1][0, 0] for p in pending] == [np.float32((s + 100) / 1000.0) for s in range(3)]
 
     asyncio.run(main())
+
+
+def test_the_wait_for_the_clients_just_answered_counts_from_when_their_chunks_went_out():
+    """The server calls ``answered`` after writing a chunk reply: a request queued behind a batch then waits
+    ``max_wait`` from that moment, not from when the model freed (the replies' writing is not the clients'
+    time); with no ``answered`` call it counts from the model freeing, as before."""
+    policy = GatedPolicy()
+    wait = 0.3
+
+    async def main() -> None:
+        batcher = Batcher(policy, max_batch=4, max_wait_s=wait, open_connections=lambda: 4)
+        runner = asyncio.create_task(batcher.run())
+        policy.gate.clear()
+        first = batcher.submit([item(1)], owner="a")
+        await until(lambda: batcher.stats["closed_max_wait"] == 1)  # b, c, d idle: a went alone after max wait
+        queued = batcher.submit([item(2)], owner="b")
+        policy.gate.set()
+        await first.future
+        freed = asyncio.get_running_loop().time()
+        await asyncio.sleep(wait / 2)
+        batcher.answered()  # a's reply is out only now
+        await queued.future
+        waited = asyncio.get_running_loop().time() - freed
+        batcher.close()
+        await runner
+        assert policy.sizes == [1, 1] and batcher.stats["closed_max_wait"] == 2
+        assert waited >= 1.4 * wait, waited  # 1.5 max waits after the model freed, not 1
+
+    asyncio.run(main())
