@@ -361,13 +361,18 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+    # the in-process baseline gets the server's allocator settings too, so the ratio compares the serving
+    # path, not glibc's defaults (without them the in-process l1 calls take ~28 page faults per chunk)
+    from libero_eval.remote.cli import keep_freed_memory
+
+    malloc_kept = sys.platform.startswith("linux") and keep_freed_memory()
     _, client_name = _client_class()
     out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes, "autogroup": _autogroup(),
            "torch_threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
            "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "warmup_rounds": a.warmup_rounds, "targets": {
                "server_vs_in_process_batch": ">= 0.8", "overhead_beyond_model_ms": "< 5"},
-           "load_average_1min_at_start": os.getloadavg()[0],
+           "in_process_malloc_kept": malloc_kept, "load_average_1min_at_start": os.getloadavg()[0],
            "heads": {h: bench_head(h, a) for h in a.heads}}
     text = json.dumps(out, indent=2)
     print(text)

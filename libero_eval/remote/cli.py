@@ -106,7 +106,7 @@ def _torch_threads(requested: int | None) -> int | None:
     return n
 
 
-def _keep_freed_memory() -> bool:
+def keep_freed_memory() -> bool:
     """glibc: keep freed memory in the process instead of handing it back to the kernel at every free.
 
     By default glibc returns the top of a heap to the kernel once more than 128 KiB of it are free, and
@@ -151,7 +151,7 @@ def _main(a: argparse.Namespace, stop: _Stop) -> int:
     try:
         config = ServerConfig(host=a.host, port=a.port, max_batch=a.max_batch, max_wait_ms=a.max_wait_ms,
                               max_message_bytes=int(a.max_message_mb * 2**20), token=_token(a), seed=a.seed)
-        if sys.platform.startswith("linux") and _keep_freed_memory():
+        if sys.platform.startswith("linux") and keep_freed_memory():
             log.info("malloc: freed memory is kept for reuse (mmap threshold 32 MiB, trim threshold 512 MiB)")
         log.info("loading the policy %s (SIGTERM now: exit without serving)", a.policy)
         lp = load_policy(a.policy, a.device, a.name, a.group, a.training_seed)

@@ -144,4 +144,4 @@ def test_a_harness_batch_shares_a_model_call_with_another_client():
 def test_the_server_process_keeps_freed_memory_under_glibc():
     """``vla-serve`` sets glibc's mmap and trim thresholds before loading the policy (page faults per chunk:
     150-170 without, 2-5 with, in bench_serve); mallopt returns 1 for each setting it accepts."""
-    assert cli._keep_freed_memory() is True
+    assert cli.keep_freed_memory() is True
