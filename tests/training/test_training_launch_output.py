@@ -49,12 +49,15 @@ def test_a_launch_without_a_config_file_shows_the_notice_it_avoids():
 
 
 def test_a_refused_one_process_launch_prints_only_the_refusal():
-    done = subprocess.run([_accelerate(), "launch", "--config_file", "configs/accelerate/local.yaml",
-                           "scripts/finetune.py", "--head", "l1", "--set", "optim.lr=abc"], cwd=REPO, env=_env(),
-                          capture_output=True, text=True, timeout=300)
-    lines = [ln for ln in (done.stdout + done.stderr).splitlines() if ln.strip()]
-    assert lines == [ln for ln in lines if ln.startswith("finetune: error: config field optim.lr")] and len(lines) == 1, lines
-    assert done.returncode == 143  # the launcher stopped by SIGTERM (see vla_lie_head/cli/launch.py)
+    # three times: accelerate >= 1.16 tees the process's stderr, and a SIGTERM sent before the launcher had
+    # written the line lost it in about half the launches (launch._hand_over_stderr)
+    for _ in range(3):
+        done = subprocess.run([_accelerate(), "launch", "--config_file", "configs/accelerate/local.yaml",
+                               "scripts/finetune.py", "--head", "l1", "--set", "optim.lr=abc"], cwd=REPO, env=_env(),
+                              capture_output=True, text=True, timeout=300)
+        lines = [ln for ln in (done.stdout + done.stderr).splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("finetune: error: config field optim.lr"), lines
+        assert done.returncode == 143  # the launcher stopped by SIGTERM (see vla_lie_head/cli/launch.py)
 
 
 @pytest.mark.slow
