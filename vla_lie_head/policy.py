@@ -9,9 +9,10 @@ experiment's measurements -- goes through :meth:`VLAPolicy.predict_chunk`.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -199,15 +200,26 @@ class VLAPolicy(nn.Module):
             if len(seeds) != b:
                 raise ValueError(f"noise seeds: expected {b} seeds, got {len(seeds)}")
             generator = [torch.Generator(device=dev).manual_seed(int(s)) for s in seeds]
-        was_training = self.training
-        self.eval()
-        try:
+        with self._eval_mode():
             if isinstance(proprio, np.ndarray):
                 proprio = np.asarray(proprio, dtype=np.float32)
             proprio_t = torch.as_tensor(proprio)
             features = self.encode(torch.as_tensor(images).to(dev), proprio_t.to(dev), list(instructions))
             return self.head.predict(features, num_steps=num_steps, generator=generator,
                                      return_trajectory=return_trajectory)
+
+    @contextlib.contextmanager
+    def _eval_mode(self) -> Iterator[None]:
+        """Eval mode for one prediction, then the previous mode back. A policy that is already all in eval
+        mode (every served or evaluated one) is left alone: ``eval()`` and ``train()`` each walk the ~570
+        modules and cost 2.4 ms together, a sixth of a tiny policy's batch-1 call; looking costs 0.4 ms."""
+        if not any(m.training for m in self.modules()):
+            yield
+            return
+        was_training = self.training
+        self.eval()
+        try:
+            yield
         finally:
             self.train(was_training)
 

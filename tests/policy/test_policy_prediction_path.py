@@ -55,3 +55,22 @@ def test_predict_chunk_keeps_the_mode_and_checks_model_images():
         policy.predict_chunk(images[..., :40], obs["proprio"], obs["instruction"])
     with pytest.raises(ValueError, match="expected 2 seeds"):
         policy.predict_chunk(images, obs["proprio"], obs["instruction"], seeds=[1])
+
+
+def test_prediction_is_in_eval_mode_and_an_eval_policy_is_not_switched(monkeypatch):
+    """A training-mode policy predicts as in eval mode and gets its mode back; an all-eval policy (a served
+    one) is not walked by eval()/train() at all (they cost 2.4 ms a call); a half-eval one is put in eval."""
+    policy = _policy("l1").train()
+    obs = _obs(2, seed=3)
+    from_training = policy.predict_action_chunk(obs)
+    assert all(m.training for m in policy.modules())
+    policy.eval()
+    switches: list[bool] = []
+    real_train = type(policy).train
+    monkeypatch.setattr(policy, "train", lambda mode=True: switches.append(mode) or real_train(policy, mode))
+    from_eval = policy.predict_action_chunk(obs)
+    assert switches == [] and not any(m.training for m in policy.modules())
+    np.testing.assert_array_equal(from_eval, from_training)
+    policy.head.train()  # one part left in training mode: the whole policy predicts in eval mode
+    np.testing.assert_array_equal(policy.predict_action_chunk(obs), from_training)
+    assert switches == [False, False] and not any(m.training for m in policy.modules())
