@@ -17,6 +17,15 @@ server's system CPU and minor page faults per chunk (and the in-process calls' f
 1-minute load average, and the server's own count of why each batch closed. Every number is the
 median over ``--repeats`` rounds, after ``--warmup-rounds`` discarded ones; each round's ratios are listed too.
 
+The floor: in the same rounds, as many clients drive a second server that serves the ``zero`` policy
+(no model). Its time for one round of requests (one from every client) is what the websocket
+transport, the codec, the batcher and the clients' own CPU cost on this machine. A server that
+gathers, computes and replies in turn cannot have a shorter cycle than model call + floor, so
+``ceiling_server_vs_in_process_batch`` (model / (model + floor)) is the best its headline ratio can
+be here, and ``cycle_ms.server_beyond_model_and_floor_ms`` is the server's own waste per cycle. On 2
+cores most of the floor is the clients' own CPU (``openpi_client`` packs and masks 400 KB a request
+on the server's cores); robots on their own machines would not charge it to the server.
+
   nice python benchmarks/bench_serve.py --heads l1 lie --repeats 3 --out results/bench/serve.json
 """
 
@@ -280,12 +289,19 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
         policy.save_pretrained(Path(tmp) / "policy")
         server = ServerProcess(str(Path(tmp) / "policy"), "--max-batch", str(a.max_batch),
                                "--max-wait-ms", str(a.max_wait_ms), "--torch-threads", str(torch.get_num_threads()))
+        # the same server with the ``zero`` policy (no model) and its own clients: what one round of requests
+        # from every client costs on this machine when the model costs nothing (transport, codec, batcher and
+        # the clients' own CPU on the same cores), so the headline ratio can be read against its ceiling
+        floor_server = ServerProcess("zero", "--max-batch", str(a.max_batch), "--max-wait-ms", str(a.max_wait_ms))
         load_before = os.getloadavg()
-        workers = ClientWorkers(server.url, min(a.client_processes, max(a.clients)), a.image_size)
+        procs = min(a.client_processes, max(a.clients))
+        workers = ClientWorkers(server.url, procs, a.image_size)
+        floor_workers = ClientWorkers(floor_server.url, procs, a.image_size)
         try:
             for k in range(a.warmup_rounds + a.repeats):
                 r = {"in_process": {b: in_process(policy, obs, b, a.calls) for b in (1, a.max_batch)},
-                     "server": {n: workers.run(n, a.requests, server.proc.pid) for n in a.clients}}
+                     "server": {n: workers.run(n, a.requests, server.proc.pid) for n in a.clients},
+                     "floor": floor_workers.run(max(a.clients), a.requests, floor_server.proc.pid)}
                 again = in_process(policy, obs, a.max_batch, a.calls)  # the load drifts: bracket the server runs
                 hi = r["in_process"][a.max_batch]
                 hi["ms_per_call"] = (hi["ms_per_call"] + again["ms_per_call"]) / 2
@@ -294,7 +310,9 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
                 (rounds if k >= a.warmup_rounds else warm).append(r)
         finally:
             workers.close()
+            floor_workers.close()
             counters = server.stop()
+            floor_server.stop()
     out = summarize(rounds, a)
     if warm:  # shown, not counted
         out["warmup_per_round"] = summarize(warm, a)["per_round"]
@@ -304,6 +322,7 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
 
 
 _SIDES = ("in_process_batch_ms_per_call", "server_chunks_per_s", "server_mean_batch")  # per round, not ratios
+_CYCLES = ("server_cycle_ms", "floor_cycle_ms", "server_beyond_model_and_floor_ms")  # per round, in ms
 
 
 def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
@@ -322,6 +341,15 @@ def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
         "in_process_batch_ms_per_call": r["in_process"][hi]["ms_per_call"],
         "server_chunks_per_s": r["server"][n_hi]["chunks_per_s"],
         "server_mean_batch": r["server"][n_hi]["mean_batch"],
+        # one round of requests from every client: the server's cycle, the floor's (no model), and what is
+        # left of the server's cycle beyond the model call and the floor -- the server's own waste
+        "server_cycle_ms": 1000 * n_hi / r["server"][n_hi]["chunks_per_s"],
+        "floor_cycle_ms": 1000 * n_hi / r["floor"]["chunks_per_s"],
+        "server_beyond_model_and_floor_ms": 1000 * n_hi / r["server"][n_hi]["chunks_per_s"]
+        - r["in_process"][hi]["ms_per_call"] * n_hi / hi - 1000 * n_hi / r["floor"]["chunks_per_s"],
+        # the best a server that gathers, computes and replies in turn can reach here: model + floor per cycle
+        "ceiling_server_vs_in_process_batch": r["in_process"][hi]["ms_per_call"] * n_hi / hi
+        / (r["in_process"][hi]["ms_per_call"] * n_hi / hi + 1000 * n_hi / r["floor"]["chunks_per_s"]),
     } for r in rounds]
 
     def med(f):
@@ -333,7 +361,9 @@ def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
         "in_process": {str(b): {k: med(lambda r, b=b, k=k: r["in_process"][b][k]) for k in r0["in_process"][b]}
                        for b in (1, hi)},
         "server": {str(n): {k: med(lambda r, n=n, k=k: r["server"][n][k]) for k in r0["server"][n]} for n in a.clients},
-        "ratios": {k: float(np.median([p[k] for p in per_round])) for k in per_round[0] if k not in _SIDES},
+        "floor_zero_policy": {k: med(lambda r, k=k: r["floor"][k]) for k in r0["floor"]},
+        "ratios": {k: float(np.median([p[k] for p in per_round])) for k in per_round[0] if k not in _SIDES + _CYCLES},
+        "cycle_ms": {k: float(np.median([p[k] for p in per_round])) for k in _CYCLES},
         "per_round": per_round,
     }
 
