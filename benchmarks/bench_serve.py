@@ -26,7 +26,7 @@ be here, and ``cycle_ms.server_beyond_model_and_floor_ms`` is the server's own w
 cores most of the floor is the clients' own CPU (``openpi_client`` packs and masks 400 KB a request
 on the server's cores); robots on their own machines would not charge it to the server.
 
-  nice python benchmarks/bench_serve.py --heads l1 lie --repeats 3 --out results/bench/serve.json
+  python benchmarks/bench_serve.py --heads l1 lie --repeats 5 --out results/bench/serve.json
 """
 
 from __future__ import annotations
@@ -325,6 +325,17 @@ _SIDES = ("in_process_batch_ms_per_call", "server_chunks_per_s", "server_mean_ba
 _CYCLES = ("server_cycle_ms", "floor_cycle_ms", "server_beyond_model_and_floor_ms")  # per round, in ms
 
 
+def _cycle(r: dict, hi: int, n_hi: int) -> dict:
+    """One round of requests from every client: the server's cycle, the floor's (no model), what is left of the
+    server's beyond the model call and the floor (its own waste), and the best ratio that a server which
+    gathers, computes and replies in turn can reach here (model / (model + floor))."""
+    model = r["in_process"][hi]["ms_per_call"] * n_hi / hi
+    server = 1000 * n_hi / r["server"][n_hi]["chunks_per_s"]
+    floor = 1000 * n_hi / r["floor"]["chunks_per_s"]
+    return {"server_cycle_ms": server, "floor_cycle_ms": floor, "server_beyond_model_and_floor_ms": server - model - floor,
+            "ceiling_server_vs_in_process_batch": model / (model + floor)}
+
+
 def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
     hi, n_hi, n_lo = a.max_batch, max(a.clients), min(a.clients)
     per_round = [{
@@ -341,15 +352,7 @@ def summarize(rounds: list[dict], a: argparse.Namespace) -> dict:
         "in_process_batch_ms_per_call": r["in_process"][hi]["ms_per_call"],
         "server_chunks_per_s": r["server"][n_hi]["chunks_per_s"],
         "server_mean_batch": r["server"][n_hi]["mean_batch"],
-        # one round of requests from every client: the server's cycle, the floor's (no model), and what is
-        # left of the server's cycle beyond the model call and the floor -- the server's own waste
-        "server_cycle_ms": 1000 * n_hi / r["server"][n_hi]["chunks_per_s"],
-        "floor_cycle_ms": 1000 * n_hi / r["floor"]["chunks_per_s"],
-        "server_beyond_model_and_floor_ms": 1000 * n_hi / r["server"][n_hi]["chunks_per_s"]
-        - r["in_process"][hi]["ms_per_call"] * n_hi / hi - 1000 * n_hi / r["floor"]["chunks_per_s"],
-        # the best a server that gathers, computes and replies in turn can reach here: model + floor per cycle
-        "ceiling_server_vs_in_process_batch": r["in_process"][hi]["ms_per_call"] * n_hi / hi
-        / (r["in_process"][hi]["ms_per_call"] * n_hi / hi + 1000 * n_hi / r["floor"]["chunks_per_s"]),
+        **_cycle(r, hi, n_hi),
     } for r in rounds]
 
     def med(f):
