@@ -81,14 +81,17 @@ class L1RegressionHead(ActionHead):
         """Normalized prediction ``(B, H, 7)`` (unclipped)."""
         return self.model(features.to(self.param_dtype)).float()
 
-    def loss(self, features: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss_terms(self, features: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The loss and its parts as tensors (no host sync: usable under ``torch.func.vmap``)."""
         self.check_actions(features, actions)
         target = self.normalize(actions.float())
         err = (self(features) - target).abs()
-        loss = err.mean()
-        info = {"loss": float(loss.detach()), "l1_xyz": float(err[..., :3].mean().detach()),
-                "l1_rot": float(err[..., 3:6].mean().detach()), "l1_gripper": float(err[..., 6].mean().detach())}
-        return loss, info
+        return {"loss": err.mean(), "l1_xyz": err[..., :3].mean(), "l1_rot": err[..., 3:6].mean(),
+                "l1_gripper": err[..., 6].mean()}
+
+    def loss(self, features: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        terms = self.loss_terms(features, actions)
+        return terms["loss"], {k: float(v.detach()) for k, v in terms.items()}
 
     @torch.no_grad()
     def predict(

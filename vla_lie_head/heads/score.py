@@ -194,12 +194,24 @@ class ScoreMatchingHead(ActionHead):
         return 1.0 + (sn / (a * self.twist_std)) ** 2
 
     # ------------------------------------------------------------------ training
-    def loss(self, features: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+    def draw_training_noise(self, actions: torch.Tensor, generator: torch.Generator | None = None
+                            ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The loss's random draws, ``t (B,)`` then ``z (B, H, state_dim)``, in that order from ``generator``
+        (None: torch's global generator, as ``loss`` always drew them)."""
+        batch, device = actions.shape[0], actions.device
+        t = torch.rand(batch, device=device, generator=generator)
+        z = torch.randn((batch, self.chunk_size, self.state_dim), device=device, generator=generator)
+        return t, z
+
+    def loss_terms(self, features: torch.Tensor, actions: torch.Tensor, t: torch.Tensor | None = None,
+                   z: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The loss and its parts as tensors (no host sync: usable under ``torch.func.vmap``); ``t``, ``z``
+        given: the noise of this evaluation (see :meth:`draw_training_noise`), else drawn here."""
         self.check_actions(features, actions)
-        cfg, batch, geo = self.cfg, features.shape[0], self.noise_geometry
+        cfg, geo = self.cfg, self.noise_geometry
         x0 = target_to_state(self.geometry, actions.float(), cfg.target)
-        t = torch.rand(batch, device=x0.device)
-        z = torch.randn_like(x0)
+        if t is None or z is None:
+            t, z = self.draw_training_noise(actions)
         x_t = forward_noise(geo, self.schedule, x0, z, t)
         z_hat = self.denoise(self.encode(features), x_t, t)
         err = (z_hat - z) ** 2
@@ -213,14 +225,12 @@ class ScoreMatchingHead(ActionHead):
         logits = self.gripper(features.to(self.param_dtype))
         loss_grip = gripper_bce(logits, actions)
         loss = cfg.lambda_score * loss_score + cfg.lambda_pos * loss_pos + cfg.lambda_gripper * loss_grip
-        info = {
-            "loss": float(loss.detach()),
-            "loss_score": float(loss_score.detach()),
-            "loss_pos": float(loss_pos.detach()),
-            "loss_gripper": float(loss_grip.detach()),
-            "gripper_acc": float(gripper_accuracy(logits.detach(), actions)),
-        }
-        return loss, info
+        return {"loss": loss, "loss_score": loss_score, "loss_pos": loss_pos, "loss_gripper": loss_grip,
+                "gripper_acc": gripper_accuracy(logits.detach(), actions)}
+
+    def loss(self, features: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        terms = self.loss_terms(features, actions)
+        return terms["loss"], {k: float(v.detach()) for k, v in terms.items()}
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
