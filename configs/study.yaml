@@ -1,13 +1,13 @@
-# The geometry study (issue 9): tasks with a known true chunk distribution, every head scored against the truth.
-# `python scripts/run_experiment.py` runs it (configs/experiment_cpu.yaml points here); `--quick` in about 3 minutes.
-# Settings were fixed before any head-vs-head result was looked at (see README, "The geometry study's tasks").
+# The geometry study, fair by construction (issue 20): tasks with a known true chunk distribution, every head
+# scored against the truth with each geometry's floor beside it, and a pre-registered primary analysis.
+# `python scripts/run_experiment.py` runs it (configs/experiment_cpu.yaml points here); `--quick` in a few minutes.
 name: geometry_study
 tasks: [delta, keypose, chunk]
 heads: [l1, euclidean, lie, so3xr3, rotmat9, rot6d]   # heads missing from the registry are skipped and noted
 seeds: [0, 1, 2, 3, 4]                                # training seeds: the replicates
 parallel_jobs: 2                                      # one process per core, one thread each
-runs_dir: runs/study
-output_dir: results/study
+runs_dir: runs/study_fair
+output_dir: results/study_fair                    # issue 9's study (its own settings): results/study/
 docs_path: docs/results.md
 alpha: 0.05
 train:
@@ -24,7 +24,9 @@ train:
   val_samples: 16
   pool_scenes: 16384
   num_inference_steps: 10
-  encoder: {hidden_dim: 128, num_layers: 2, feature_dim: 64}
+  # pass_observation: the standardized observation reaches every head beside the MLP's features (issue 20: the
+  # MLP alone let a linear probe recover delta's modes only to 0.10 rad / 0.12 units, the heads' bottleneck)
+  encoder: {hidden_dim: 128, num_layers: 2, feature_dim: 64, pass_observation: true}
 eval:
   test_scenes: 64
   test_truth: 32
@@ -35,17 +37,44 @@ eval:
   integrator: {max_rot_step: 1.5, max_trans_step: 1.0, max_chunks: 3, success_m: 0.01, success_deg: 3.0}
 head_settings:
   l1: {hidden_dim: 128}
-  # one recipe for every score head (the project's CPU recipe: sigma_min 0.02, lambda_pos 10), so they differ
-  # only in geometry; sigma_max is the VE prior's scale and must cover the task's states (about their diameter):
+  # one recipe for every score head (sigma_min 0.02, lambda_pos 10), so they differ only in geometry. Issue 20:
+  # every denoiser sees a continuous one-to-one embedding of its noisy state (ActionGeometry.embed: the group
+  # element [vec R_t, p_t] for lie / so3xr3 instead of principal-log coordinates that jump at the cut; the
+  # additively noised state itself for the flat geometries) and no preconditioning skip (a flat posterior in
+  # state coordinates would differ between geometries); L_pos compares the executed position p for every one.
   score: {width: 64, num_layers: 2, num_attention_heads: 2, noise_embedding_dim: 32, gripper_hidden_dim: 64,
-          sigma_min: 0.02, lambda_pos: 10.0, sampler: deterministic, num_inference_steps: 10}
-  # sigma_max = 1 for every task (rotation noise of norm sqrt(3) sigma stays mostly below pi, where
-  # z -> exp(sigma z) is one-to-one, so the noise is identifiable for the group geometries); the data prior (the
-  # Gaussian of the marginal at t = 1 from the exact state statistics) covers the states instead of a huge sigma.
-  # The first run (results/study_first_run/) used sigma_max 2 / 2 pi with the standard prior and 300 steps.
-  score_delta: {sigma_max: 1.0, prior: data}
-  score_keypose: {sigma_max: 1.0, prior: data}
-  score_chunk: {sigma_max: 1.0, prior: data}
+          sigma_min: 0.02, lambda_pos: 10.0, sampler: deterministic, num_inference_steps: 10,
+          denoiser_input: embedding, precondition: false, pos_loss_coordinates: executed}
+# sigma_max and the prior of every score head by one rule, stated before any run, the same for every task
+# (vla_lie_head/study/sampler_rule.py): sigma_max = 3 x the largest std of the geometry's own training states,
+# capped for the SO(3)-noised geometries (lie, so3xr3) at pi / chi_3^-1(0.99) = 0.933, where z -> exp(s z)
+# stays one-to-one for 99% of the noise; the prior is the geometry's exact t = 1 marginal (training states
+# noised by the geometry's own map).
+sampler_rule: {data_stds: 3.0, group_coverage: 0.99, prior: marginal}
+# The pre-registered analysis (issue 20; written before the final runs): one primary metric per task, these
+# comparisons, Welch's t-test on the training-seed values, Holm over all of them together (3 tasks x 3 = 9
+# tests). best_group / best_flat: the family's head with the lowest mean final *validation* energy distance.
+# Every other number in the report is exploratory.
+analysis:
+  primary_metric: energy_distance
+  comparisons: [[lie, euclidean], [lie, so3xr3], [best_group, best_flat]]
+  group_geometries: [lie, so3xr3]
+  flat_geometries: [euclidean, rotmat9, rot6d]
+# The ablation that explains issue 9's numbers (item 6): input x L_pos coordinates for lie and so3xr3 on the pose
+# tasks, 3 seeds; "principal_log" = issue 9's input (the standardized principal-log state with its flat skip).
+# so3xr3's state translation is the executed position, so its L_pos variants coincide: it runs one of each input.
+ablation:
+  tasks: [keypose, chunk]
+  heads: [lie, so3xr3]
+  seeds: [0, 1, 2]
+  variants:
+    principal_log-state: {denoiser_input: state, precondition: true, pos_loss_coordinates: state}
+    principal_log-executed: {denoiser_input: state, precondition: true, pos_loss_coordinates: executed}
+    continuous-state: {denoiser_input: embedding, precondition: false, pos_loss_coordinates: state}
+    continuous-executed: {}
+  variant_heads: {principal_log-executed: [lie], continuous-state: [lie]}
+  same_as_study: continuous-executed
+floor_bank: 256       # truth samples per test observation behind every floor (vla_lie_head/study/floors.py)
 quick:                                                # CI: every task and head, 2 seeds, a few steps
   seeds: [0, 1]
   train_overrides: {steps: 20, eval_every: 10, val_scenes: 8, val_samples: 4, pool_scenes: 1024}

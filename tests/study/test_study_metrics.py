@@ -62,7 +62,10 @@ def test_mode_metrics_exact_mixture_and_all_off_mode():
     assert m["mode_weight_error"] == pytest.approx(0.0) and m["coverage"] == 1.0 and m["precision"] == pytest.approx(0.0)
     far = np.repeat(_pose_chunk([[0, 0, 0]], [[5.0, 0, 0]])[None, None], 4, 1)
     m = mode_metrics(far, modes, np.pi, tolerance=0.1)
-    assert m["off_mode_fraction"] == 1.0 and m["mode_weight_error"] == pytest.approx(1.0) and m["coverage"] == 0.0
+    # no sample hits a mode (coverage 0, all off-mode), but mode weights assign by nearest mode without a
+    # tolerance: every far sample is nearest to mode 1 (weight 0.75), so the weight error is 0.25
+    assert m["off_mode_fraction"] == 1.0 and m["coverage"] == 0.0
+    assert m["mode_weight_error"] == pytest.approx(0.25)
     one = modes.centers[:, [1, 1, 1, 1]]                          # only the heavier mode
     m = mode_metrics(one, modes, np.pi, tolerance=0.1)
     assert m["mode_weight_error"] == pytest.approx(0.25) and m["coverage"] == 0.5

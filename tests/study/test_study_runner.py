@@ -24,17 +24,20 @@ def test_tiny_study_runs_reports_and_resumes(tmp_path):
     table = study["tasks"]["keypose"]["table"]
     assert set(table) == {"l1", "rot6d"} and "energy_distance" in table["rot6d"]
     assert "stoch_energy_distance" in table["rot6d"] and "orthogonality_before_max" in table["rot6d"]
-    assert (out / "summary.md").read_text().count("| rot6d |") == 2
+    rows = [line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| rot6d |")]
+    assert len(rows) == 2  # the headline and the secondary table
     assert not (tmp_path / "r.md").exists()  # quick never writes the docs
     # a rerun finds every run done and starts none
     messages.clear()
     run_study(cfg, quick=True, progress=messages.append)
     assert any("4 of 4 runs already done, 0 to run" in m for m in messages)
-    assert "Wall time of the invocation that wrote this report" in (out / "summary.md").read_text()
-    # a report-only rewrite ran nothing: it must not state its own (near-zero) wall time as the study's
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert "Wall time of the invocation that wrote this report" in before["summary.md"].decode()
+    # a report-only rewrite ran nothing: it keeps the wall time and machine of the run that wrote the report, so
+    # with nothing changed every file it writes is byte-identical (issue 22)
     run_study(dataclasses.replace(cfg, report_only=True), quick=True, progress=messages.append)
-    summary = (out / "summary.md").read_text()
-    assert "rewritten from the stored runs" in summary and "Wall time of the invocation" not in summary
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert after == before
 
 
 def test_delta_report_has_the_exact_denoiser_row(tmp_path):
@@ -50,7 +53,10 @@ def test_delta_report_has_the_exact_denoiser_row(tmp_path):
     exact = study["tasks"]["delta"]["truth"]["exact_sampler"]
     # 4 samples can miss a mode of weight 0.2, so coverage is not asserted here (test_study_exact_sampler.py does)
     assert exact["precision"] < task_tolerance() and "energy_distance" in exact["stochastic"]
-    assert (out / "summary.md").read_text().count("| *exact denoiser* |") == 2
+    assert (out / "summary.md").read_text().count("| *exact denoiser (euclidean, closed form)* |") == 2
+    floors = study["tasks"]["delta"]["truth"]["floors"]
+    assert set(floors) == {"l1", "euclidean"} and "energy_distance" in floors["euclidean"]["stochastic"]
+    assert (out / "summary.md").read_text().count("| *floor: euclidean* |") == 2
 
 
 def task_tolerance() -> float:

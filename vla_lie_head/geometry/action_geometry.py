@@ -165,6 +165,41 @@ class ActionGeometry(ABC):
         check_tensor(x, (self.state_dim,), "x", f"{self.name}.state_to_pose")
         return self._state_to_pose(x)
 
+    def pose_translation(self, x: torch.Tensor) -> torch.Tensor:
+        """The position (..., 3) of the pose a state stands for under the *pose* reading: the executed
+        position of a pose target (for ``lie`` the translation of ``exp(x)``, ``J_l(omega) v``; for every
+        other geometry the stored translation coordinates)."""
+        check_tensor(x, (self.state_dim,), "x", f"{self.name}.pose_translation")
+        return self._pose_translation(x)
+
+    @property
+    def embedding_dim(self) -> int:
+        """Width of :meth:`embed`: 12 for the group geometries, the state's own width for the flat ones."""
+        return 12 if self.is_lie_group else self.state_dim
+
+    def embed(self, x: torch.Tensor) -> torch.Tensor:
+        """A continuous, one-to-one embedding of a (noisy) state: what a denoiser should see.
+
+        The group geometries (``lie``, ``so3xr3``) store their noisy state in principal-log coordinates, which
+        jump where the rotation angle crosses pi; their embedding is the group element itself, ``[vec R, p]``
+        (12; ``p`` = :meth:`pose_translation`: for ``lie`` the translation of ``exp(x)``). A flat geometry's
+        noisy state is a vector noised additively (``euclidean``'s axis-angle in R^3, ``rotmat9``'s raw matrix,
+        ``rot6d``'s raw frame): it never wraps, so it is its own continuous embedding -- and ``exp`` of a flat
+        axis-angle would not be one-to-one (``omega`` and ``omega + 2 pi u`` give one R), destroying what the
+        noise added once it passes pi. So every denoiser sees its state as a continuous one-to-one function,
+        the issue-20 fix for "geometry" being confounded with a discontinuous input.
+        """
+        check_tensor(x, (self.state_dim,), "x", f"{self.name}.embed")
+        return self._embed(x)
+
+    def _embed(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.is_lie_group:
+            return x
+        return torch.cat([self._raw_rotation(x).flatten(-2), self._pose_translation(x)], dim=-1)
+
+    def _pose_translation(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., self.translation]
+
     def raw_rotation(self, x: torch.Tensor) -> torch.Tensor:
         """The rotation part (..., 3, 3) of a state BEFORE any projection (exp(omega) for the twist geometries)."""
         check_tensor(x, (self.state_dim,), "x", f"{self.name}.raw_rotation")
@@ -223,6 +258,13 @@ class SE3Geometry(FusedSamplerStep, ActionGeometry):
     def _state_to_pose(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         R, p = _exp(x)
         return K.stack_last(R).unflatten(-1, (3, 3)), K.stack_last(list(p))
+
+    def _pose_translation(self, x: torch.Tensor) -> torch.Tensor:
+        return K.stack_last(list(_exp(x)[1]))
+
+    def _embed(self, x: torch.Tensor) -> torch.Tensor:
+        R, p = _exp(x)  # one exp for both parts
+        return K.stack_last([*R, *p])
 
 
 class SO3xR3Geometry(FusedSamplerStep, ActionGeometry):

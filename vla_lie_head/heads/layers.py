@@ -90,10 +90,13 @@ class ChunkDenoiser(nn.Module):
         mlp_ratio: float,
         noise_embedding_dim: int,
         twist_dim: int = 6,
+        input_dim: int | None = None,
     ) -> None:
+        """``twist_dim``: the predicted noise's width (the state's); ``input_dim``: the noisy input's width
+        (None: the same; 12 for the continuous pose embedding)."""
         super().__init__()
         self.feature_proj = nn.Sequential(nn.LayerNorm(feature_dim), nn.Linear(feature_dim, width))
-        self.step_in = nn.Linear(twist_dim, width)
+        self.step_in = nn.Linear(twist_dim if input_dim is None else input_dim, width)
         self.noise_fourier = FourierEmbedding(noise_embedding_dim)
         self.noise_embed = nn.Sequential(nn.Linear(noise_embedding_dim, width), nn.SiLU(), nn.Linear(width, width))
         self.position = nn.Parameter(torch.zeros(chunk_size, width))

@@ -62,19 +62,20 @@ def head_config_for_policy(head: dict[str, Any] | HeadConfig, chunk_size: int,
 
 
 def build_head(cfg: dict[str, Any] | HeadConfig, feature_dim: int, action_stats: DimensionStatistics,
-               state_stats: StateStatistics | None = None) -> ActionHead:
+               state_stats: StateStatistics | None = None, target_states: Any = None) -> ActionHead:
     """Build the head ``cfg`` names for features of width ``feature_dim`` (``7 D``) and these statistics.
 
     ``state_stats`` (score heads only): exact state-space statistics of the training targets
     (``heads.targets.state_statistics``); without them a score head derives them from ``action_stats``.
+    ``target_states`` (score heads only): clean training states (embedding statistics, "marginal" prior bank).
     """
     if isinstance(cfg, dict):
         cfg = head_config_from_dict(cfg)
     if not isinstance(cfg, HEAD_CONFIG_TYPES):
         raise TypeError(f"build_head: cfg must be a dict or a head config dataclass, got {type(cfg).__name__}")
     name = _check_name(cfg.name, "build_head")
-    if state_stats is None:
+    if state_stats is None and target_states is None:
         return HEADS[name](cfg, int(feature_dim), action_stats)
     if not isinstance(cfg, ScoreHeadConfig):
-        raise TypeError(f"build_head: state_stats apply to the score heads only, not {name!r}")
-    return HEADS[name](cfg, int(feature_dim), action_stats, state_stats=state_stats)
+        raise TypeError(f"build_head: state_stats / target_states apply to the score heads only, not {name!r}")
+    return HEADS[name](cfg, int(feature_dim), action_stats, state_stats=state_stats, target_states=target_states)

@@ -76,10 +76,34 @@ def draw_noise(
     return torch.stack(rows, dim=0)
 
 
+def bank_centers(bank: torch.Tensor, batch: int, generator: Generators, device=None) -> torch.Tensor:
+    """``batch`` clean states drawn uniformly from ``bank (N, ...)`` (row b from generator b with a list)."""
+    n = bank.shape[0]
+    if generator is None or isinstance(generator, torch.Generator):
+        gen_device = generator.device if isinstance(generator, torch.Generator) else None
+        idx = torch.randint(n, (batch,), generator=generator, device=gen_device)
+    else:
+        generators = list(generator)
+        if len(generators) != batch:
+            raise ValueError(f"bank_centers: got {len(generators)} generators for a batch of {batch}; need one each")
+        idx = torch.cat([torch.randint(n, (1,), generator=g, device=g.device) for g in generators])
+    return bank.to(device)[idx.to(bank.device if device is None else device)]
+
+
 def prior_parts(schedule: NoiseSchedule, eps: torch.Tensor, t0: torch.Tensor, prior_mean: torch.Tensor | None = None,
-                prior_std: torch.Tensor | None = None) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
-    """(center or None, noise, s (B,)) of the prior draw ``perturb(center, noise, s)`` at level ``t0 (B,)``."""
+                prior_std: torch.Tensor | None = None, prior_centers: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
+    """(center or None, noise, s (B,)) of the prior draw ``perturb(center, noise, s)`` at level ``t0 (B,)``.
+
+    ``prior_centers`` (B, ...): clean states drawn from the training targets (:func:`bank_centers`), so the
+    draw ``perturb(a_1 x0, eps, s_1)`` is exactly the forward process's (unconditional) t = 1 marginal in
+    the geometry's own noising map -- no Gaussian approximation of it.
+    """
     a1, s1 = schedule.coefficients(t0.to(eps.dtype))
+    if prior_centers is not None:
+        if prior_mean is not None or prior_std is not None:
+            raise ValueError("sampler: give prior_bank or prior_mean/prior_std, not both")
+        return _pad(a1, eps) * prior_centers.to(eps), eps, s1
     if prior_mean is None and prior_std is None:
         return None, eps, s1
     if prior_mean is None or prior_std is None:
@@ -90,9 +114,10 @@ def prior_parts(schedule: NoiseSchedule, eps: torch.Tensor, t0: torch.Tensor, pr
 
 
 def prior_draw(geometry: Any, schedule: NoiseSchedule, eps: torch.Tensor, t0: torch.Tensor,
-               prior_mean: torch.Tensor | None = None, prior_std: torch.Tensor | None = None) -> torch.Tensor:
+               prior_mean: torch.Tensor | None = None, prior_std: torch.Tensor | None = None,
+               prior_centers: torch.Tensor | None = None) -> torch.Tensor:
     """The sampler's start at level ``t0 (B,)`` from standard noise ``eps`` (see the module docstring)."""
-    center, noise, s1 = prior_parts(schedule, eps, t0, prior_mean, prior_std)
+    center, noise, s1 = prior_parts(schedule, eps, t0, prior_mean, prior_std, prior_centers)
     if center is None:
         return forward_noise(geometry, schedule, torch.zeros_like(eps), eps, t0)
     return geometry.perturb(center, noise, s1)
@@ -123,6 +148,7 @@ def sample(
     xi_init: torch.Tensor | None = None,
     prior_mean: torch.Tensor | None = None,
     prior_std: torch.Tensor | None = None,
+    prior_bank: torch.Tensor | None = None,
     return_trajectory: bool = False,
     fused: bool | None = None,
 ) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -134,6 +160,8 @@ def sample(
     ``fused`` uses the geometry's own ``sampler_step`` where it has one (``lie``, ``so3xr3``); ``False``
     forces the reference path (:func:`reference_step`), which the fused one is tested against; ``None``
     (default) reads the module switch ``FUSED`` (True; benchmarks flip it to time the reference path).
+    ``prior_bank (N, H, D)``: clean training states; the start is then the exact t = 1 marginal
+    ``perturb(a_1 x0, eps, s_1)`` with ``x0`` drawn from the bank (after ``eps``, from the same generator).
     """
     if num_steps < 1:
         raise ValueError(f"sampler: num_steps must be >= 1, got {num_steps}")
@@ -152,11 +180,12 @@ def sample(
     else:
         eps = draw_noise(shape, generator, device=device, dtype=dtype)
         t0 = times[:1].expand(batch).to(dtype)
+        centers = None if prior_bank is None else bank_centers(prior_bank, batch, generator, device=eps.device)
         if use_fused:
-            elem = geometry.sampler_start(*prior_parts(schedule, eps, t0, prior_mean, prior_std))
+            elem = geometry.sampler_start(*prior_parts(schedule, eps, t0, prior_mean, prior_std, centers))
             x = geometry.sampler_read(elem)
         else:
-            x = elem = prior_draw(geometry, schedule, eps, t0, prior_mean, prior_std)
+            x = elem = prior_draw(geometry, schedule, eps, t0, prior_mean, prior_std, centers)
     step = geometry.sampler_step if use_fused else functools.partial(reference_step, geometry)
     unit_a = isinstance(schedule, VESchedule)  # a_t = 1: no scaling at all (bit for bit as before)
     trajectory: list[torch.Tensor] = []

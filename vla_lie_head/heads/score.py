@@ -36,6 +36,11 @@ Loss (the paper's eq. "loss": ``lambda_s L_score + lambda_p L_pos + lambda_g L_g
   ``log(exp(x_t) exp(-s z_hat))``). For the VE schedule ``a_t = 1``, i.e. exactly ``clean_estimate(...)``
   against ``x_0``; for VP we compare to ``a_t x_0`` instead of dividing by ``a_t``, which would amplify
   errors by up to 10x at the noisiest levels.
+  ``pos_loss_coordinates: executed`` (the geometry study's setting) compares instead the position the
+  controller executes (``targets.executed_translation``): for pose targets the translation of the pose,
+  which for ``lie`` is that of ``exp(x0_hat)`` rather than its coordinate ``v = J_l(omega)^-1 p`` (0.48 units
+  from p on average on the study's keypose task, and discontinuous at the axis-angle cut); for deltas it is
+  the same coordinates as above. So every geometry pays ``L_pos`` on one quantity.
 * ``L_grip``: BCE of a separate sigmoid classifier against ``a[6] > 0``.
 * the paper gives no values for the lambdas; defaults ``lambda_s = lambda_p = lambda_g = 1`` (all three
   terms are O(1) at initialisation).
@@ -65,11 +70,14 @@ from vla_lie_head.heads.layers import ChunkDenoiser
 from vla_lie_head.heads.samplers import SAMPLERS
 from vla_lie_head.heads.scaled_noise import ScaledNoiseGeometry
 from vla_lie_head.heads.schedules import SCHEDULES, build_schedule, forward_noise
-from vla_lie_head.heads.targets import TARGETS, StateStatistics, default_state_statistics, state_to_target, target_to_state
+from vla_lie_head.heads.targets import (TARGETS, StateStatistics, default_state_statistics, default_target_states,
+                                       embedding_statistics, executed_translation, state_to_target, target_to_state)
 from vla_lie_head.normalization import DimensionStatistics
 
-PRIORS = ("standard", "data")
+PRIORS = ("standard", "data", "marginal")
 LOSS_WEIGHTINGS = ("none", "edm")
+DENOISER_INPUTS = ("state", "embedding")
+POS_LOSS_COORDINATES = ("state", "executed")
 
 
 @dataclass
@@ -90,6 +98,14 @@ class ScoreHeadConfig:
     sigma_max: float | None = None  # None: the schedule's default (ve 1.0, vp 0.995)
     sampler: str = "deterministic"  # "deterministic" (DDIM eta 0) | "stochastic" (ancestral, eta 1)
     prior: str = "standard"  # "standard": perturb(0, eps, s_1) | "data": Gaussian from the state statistics
+    #                          | "marginal": perturb(x0, eps, s_1), x0 from a bank of training states (exact)
+    prior_bank_size: int = 1024  # training states the "marginal" prior keeps (a buffer of the head)
+    # "state": the standardized noisy state (principal-log coordinates for lie / so3xr3, which jump at the
+    # axis-angle cut) | "embedding": geometry.embed, continuous and one-to-one for every geometry
+    denoiser_input: str = "state"
+    # L_pos compares "state": the state's translation coordinates (for lie on poses J_l^-1 p) | "executed":
+    # the position the controller executes (targets.executed_translation), the same quantity for every geometry
+    pos_loss_coordinates: str = "state"
     num_inference_steps: int = 10
     lambda_score: float = 1.0
     lambda_pos: float = 1.0
@@ -104,7 +120,8 @@ class ScoreHeadConfig:
         if self.geometry is None:
             self.geometry = self.name
         choices = {"geometry": sorted(GEOMETRIES), "target": TARGETS, "prior": PRIORS,
-                   "loss_weighting": LOSS_WEIGHTINGS}
+                   "loss_weighting": LOSS_WEIGHTINGS, "denoiser_input": DENOISER_INPUTS,
+                   "pos_loss_coordinates": POS_LOSS_COORDINATES}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
                 raise ValueError(f"ScoreHeadConfig.{key}: unknown {getattr(self, key)!r}; expected one of {list(valid)}")
@@ -113,7 +130,7 @@ class ScoreHeadConfig:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"ScoreHeadConfig.sampler: unknown {self.sampler!r}; expected one of {sorted(SAMPLERS)}")
         for key in ("chunk_size", "width", "num_layers", "num_attention_heads", "noise_embedding_dim",
-                    "gripper_hidden_dim", "num_inference_steps"):
+                    "gripper_hidden_dim", "num_inference_steps", "prior_bank_size"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"ScoreHeadConfig.{key} must be a positive int, got {value!r}")
@@ -128,6 +145,12 @@ class ScoreHeadConfig:
             if not getattr(self, key) >= 0:
                 raise ValueError(f"ScoreHeadConfig.{key} must be >= 0, got {getattr(self, key)!r}")
         build_schedule(self.schedule, self.sigma_min, self.sigma_max)  # validates the sigma range
+        if self.denoiser_input == "embedding" and self.precondition:
+            raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' takes no preconditioning skip (the skip is "
+                             "a flat Gaussian posterior in state coordinates); set precondition: false")
+        if self.denoiser_input == "embedding" and self.sigma_in_data_std:
+            raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' standardizes the embedding by the noise "
+                             "level itself; sigma_in_data_std must be false")
 
 
 class ScoreMatchingHead(ActionHead):
@@ -136,7 +159,11 @@ class ScoreMatchingHead(ActionHead):
     def __init__(
         self, cfg: ScoreHeadConfig, feature_dim: int, action_stats: DimensionStatistics,
         geometry: ActionGeometry | None = None, state_stats: StateStatistics | None = None,
+        target_states: torch.Tensor | None = None,
     ) -> None:
+        """``target_states`` (N, H, state_dim) or (N, state_dim): clean training states; they give the
+        embedding statistics and the "marginal" prior's bank (without them: Gaussian draws of the action
+        statistics, :func:`default_target_states`)."""
         self.name = cfg.name
         super().__init__(feature_dim, cfg.chunk_size)
         if action_stats.dim != ACTION_DIM:
@@ -145,9 +172,11 @@ class ScoreMatchingHead(ActionHead):
         self.geometry = geometry if geometry is not None else build_geometry(cfg.geometry, rot_scale=cfg.rot_scale)
         self.state_dim = self.geometry.state_dim
         self.schedule = build_schedule(cfg.schedule, cfg.sigma_min, cfg.sigma_max)
+        embed = cfg.denoiser_input == "embedding"
         self.denoiser = ChunkDenoiser(
             feature_dim, cfg.chunk_size, cfg.width, cfg.num_layers, cfg.num_attention_heads,
             cfg.mlp_ratio, cfg.noise_embedding_dim, twist_dim=self.state_dim,
+            input_dim=self.geometry.embedding_dim if embed else self.state_dim,
         )
         self.gripper = GripperClassifier(feature_dim, cfg.gripper_hidden_dim)
         if state_stats is None:
@@ -158,6 +187,35 @@ class ScoreMatchingHead(ActionHead):
         # Saved under the original names, so policy directories written before the state geometries load.
         self.register_buffer("twist_mean", torch.as_tensor(state_stats.mean, dtype=torch.float32))
         self.register_buffer("twist_std", torch.as_tensor(state_stats.std, dtype=torch.float32))
+        if embed or cfg.prior == "marginal":
+            states = self._training_states(action_stats, target_states)
+            if embed:
+                es = embedding_statistics(self.geometry, states)
+                self.register_buffer("embed_mean", torch.as_tensor(es.mean, dtype=torch.float32))
+                self.register_buffer("embed_std", torch.as_tensor(es.std, dtype=torch.float32))
+            if cfg.prior == "marginal":
+                self.register_buffer("prior_bank", self._bank(states))
+
+    def _training_states(self, action_stats: DimensionStatistics, target_states: torch.Tensor | None) -> torch.Tensor:
+        """Clean training states (N, H, D) float64 (the caller's, or Gaussian draws as i.i.d. chunk steps)."""
+        h, d = self.chunk_size, self.state_dim
+        if target_states is None:
+            flat = default_target_states(self.geometry, action_stats, self.cfg.target)
+            n = flat.shape[0] // h
+            return flat[: n * h].reshape(n, h, d)
+        x = torch.as_tensor(target_states).double()
+        if x.dim() == 2:
+            x = x[:, None]
+        if x.dim() != 3 or x.shape[-1] != d or x.shape[1] not in (1, h):
+            raise ValueError(f"{self.cfg.name} head: target_states must be (N, {h}, {d}) or (N, {d}), "
+                             f"got {tuple(x.shape)}")
+        return x.expand(-1, h, -1) if x.shape[1] != h else x
+
+    def _bank(self, states: torch.Tensor) -> torch.Tensor:
+        """The "marginal" prior's bank: the first ``prior_bank_size`` training states (repeated if fewer)."""
+        size = self.cfg.prior_bank_size
+        reps = -(-size // states.shape[0])
+        return states.repeat(reps, 1, 1)[:size].float().contiguous()
 
     @property
     def noise_geometry(self) -> ActionGeometry | ScaledNoiseGeometry:
@@ -176,8 +234,17 @@ class ScoreMatchingHead(ActionHead):
         return a, s, (s * self.twist_std if self.cfg.sigma_in_data_std else s)
 
     def denoise(self, cond: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """Predicted noise ``z_hat (B, H, state_dim)`` (float32) at diffusion times ``t (B,)``."""
+        """Predicted noise ``z_hat (B, H, state_dim)`` (float32) at diffusion times ``t (B,)``.
+
+        Input ``state``: ``(x_t - a mu) / sqrt(a^2 std^2 + (s n)^2)`` per state dim, with the flat skip below
+        when ``precondition``. Input ``embedding``: the same standardization applied to ``geometry.embed(x_t)``
+        (continuous and one-to-one) with the clean embedding's statistics, no skip: one rule for every geometry.
+        """
         a, s, sn = self._levels(t)
+        if self.cfg.denoiser_input == "embedding":
+            e = self.geometry.embed(x_t.float())
+            e_in = (e - a * self.embed_mean) / torch.sqrt((a * self.embed_std) ** 2 + s**2)
+            return self.denoiser(cond, e_in, torch.log(s[:, 0, 0]) / 4.0).float()
         centered = x_t.float() - a * self.twist_mean
         var = (a * self.twist_std) ** 2 + sn**2
         x_in = centered / torch.sqrt(var)
@@ -220,8 +287,13 @@ class ScoreMatchingHead(ActionHead):
         loss_score = err.mean()
         a, s = self.schedule.coefficients(t)
         x0_hat_scaled = geo.clean_estimate(x_t, z_hat, s)  # estimates a_t x0 (= x0 for ve)
-        tr = self.geometry.translation
-        loss_pos = ((x0_hat_scaled[..., tr] - a[:, None, None] * x0[..., tr]) ** 2).mean()
+        a = a[:, None, None]
+        if cfg.pos_loss_coordinates == "executed":  # the executed position, the same quantity for every geometry
+            p_hat = executed_translation(self.geometry, x0_hat_scaled / a, cfg.target)
+            loss_pos = ((a * (p_hat - executed_translation(self.geometry, x0, cfg.target))) ** 2).mean()
+        else:
+            tr = self.geometry.translation
+            loss_pos = ((x0_hat_scaled[..., tr] - a * x0[..., tr]) ** 2).mean()
         logits = self.gripper(features.to(self.param_dtype))
         loss_grip = gripper_bce(logits, actions)
         loss = cfg.lambda_score * loss_score + cfg.lambda_pos * loss_pos + cfg.lambda_gripper * loss_grip
@@ -254,6 +326,8 @@ class ScoreMatchingHead(ActionHead):
         if self.cfg.prior == "data":  # prior_std in units of the noise: std / n
             n = self.twist_std if self.cfg.sigma_in_data_std else torch.ones_like(self.twist_std)
             prior = {"prior_mean": self.twist_mean, "prior_std": self.twist_std / n}
+        elif self.cfg.prior == "marginal":
+            prior = {"prior_bank": self.prior_bank}
         cond = self.encode(features)  # once per chunk, reused by all K steps
         batch = features.shape[0]
         return SAMPLERS[sampler](
@@ -283,5 +357,6 @@ class ScoreMatchingHead(ActionHead):
 
 
 def build_score_head(cfg: ScoreHeadConfig, feature_dim: int, action_stats: DimensionStatistics,
-                     state_stats: StateStatistics | None = None) -> ScoreMatchingHead:
-    return ScoreMatchingHead(cfg, feature_dim, action_stats, state_stats=state_stats)
+                     state_stats: StateStatistics | None = None,
+                     target_states: torch.Tensor | None = None) -> ScoreMatchingHead:
+    return ScoreMatchingHead(cfg, feature_dim, action_stats, state_stats=state_stats, target_states=target_states)

@@ -86,6 +86,17 @@ def state_statistics(geometry: ActionGeometry, actions: torch.Tensor, target: st
     return StateStatistics.from_states(target_to_state(geometry, torch.as_tensor(actions).double(), target))
 
 
+def default_target_states(geometry: ActionGeometry, stats: DimensionStatistics, target: str) -> torch.Tensor:
+    """States (8192, state_dim) float64 of per-dimension Gaussian draws of the action statistics (clipped to
+    [min, max], fixed seed): the stand-in for the training targets when a head is given none."""
+    mean = np.asarray(stats.mean, dtype=np.float64)[:6]
+    std = np.asarray(stats.std, dtype=np.float64)[:6]
+    rng = np.random.default_rng(0)
+    draws = np.clip(rng.normal(mean, std, size=(_MC_DRAWS, 6)),
+                    np.asarray(stats.min, np.float64)[:6], np.asarray(stats.max, np.float64)[:6])
+    return target_to_state(geometry, torch.from_numpy(draws), target)
+
+
 def default_state_statistics(geometry: ActionGeometry, stats: DimensionStatistics, target: str) -> StateStatistics:
     """The head's statistics when none are given (see the module docstring for the choice)."""
     mean = np.asarray(stats.mean, dtype=np.float64)[:6]
@@ -94,7 +105,20 @@ def default_state_statistics(geometry: ActionGeometry, stats: DimensionStatistic
         r = geometry.rot_scale
         return StateStatistics(np.concatenate([r * mean[3:6], mean[0:3]]),
                                np.maximum(np.concatenate([r * std[3:6], std[0:3]]), MIN_STATE_STD))
-    rng = np.random.default_rng(0)
-    draws = np.clip(rng.normal(mean, std, size=(_MC_DRAWS, 6)),
-                    np.asarray(stats.min, np.float64)[:6], np.asarray(stats.max, np.float64)[:6])
-    return state_statistics(geometry, torch.from_numpy(draws), target)
+    return StateStatistics.from_states(default_target_states(geometry, stats, target))
+
+
+def embedding_statistics(geometry: ActionGeometry, states: torch.Tensor) -> StateStatistics:
+    """Mean and std (12,) of the continuous embedding ``geometry.embed`` of clean target states."""
+    return StateStatistics.from_states(geometry.embed(torch.as_tensor(states).double()))
+
+
+def executed_translation(geometry: ActionGeometry, x: torch.Tensor, target: str) -> torch.Tensor:
+    """The position the controller executes for state ``x`` (..., 3): the pose's position for a ``pose``
+    target (for ``lie`` the translation of ``exp(x)``, not its coordinate ``J_l^-1 p``), the commanded delta
+    ``a[0:3]`` for a ``delta`` target (the stored translation coordinates of every geometry)."""
+    if target == "pose":
+        return geometry.pose_translation(x)
+    if target == "delta":
+        return x[..., geometry.translation]
+    raise ValueError(f"target must be one of {TARGETS}, got {target!r}")

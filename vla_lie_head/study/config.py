@@ -9,6 +9,7 @@ from typing import Any
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
 from .evaluate import EvalConfig
+from .sampler_rule import SamplerRule
 from .task_base import StudyTask
 from .task_chunk import ChunkTask, ChunkTaskConfig
 from .task_delta import DeltaTask, DeltaTaskConfig
@@ -42,6 +43,55 @@ class QuickConfig:
 
 
 @dataclass
+class AnalysisPlan:
+    """The pre-registered analysis (written before the final runs; ``configs/study.yaml``).
+
+    One primary metric per task; the primary comparisons, each a pair of heads or a family's best
+    (``best_group`` / ``best_flat``: the family member with the lowest mean *validation* energy distance at the
+    end of training -- the validation set, not the test set the comparison is scored on); Welch's t-test on the
+    training-seed values; Holm's correction across every primary test of every task together. Everything else
+    in the report is exploratory.
+    """
+
+    primary_metric: str = "energy_distance"
+    comparisons: list[list[str]] = field(default_factory=lambda: [["lie", "euclidean"], ["lie", "so3xr3"],
+                                                                  ["best_group", "best_flat"]])
+    group_geometries: list[str] = field(default_factory=lambda: ["lie", "so3xr3"])
+    flat_geometries: list[str] = field(default_factory=lambda: ["euclidean", "rotmat9", "rot6d"])
+    tasks: list[str] | None = None  # None: every task of the study
+
+    def __post_init__(self) -> None:
+        for pair in self.comparisons:
+            if len(pair) != 2 or pair[0] == pair[1]:
+                raise ValueError(f"study.analysis.comparisons: each entry is two different heads, got {pair}")
+            for h in pair:
+                if h not in STUDY_HEADS and h not in ("best_group", "best_flat"):
+                    raise ValueError(f"study.analysis.comparisons: unknown head {h!r}; expected one of "
+                                     f"{list(STUDY_HEADS)} or best_group / best_flat")
+
+
+@dataclass
+class AblationConfig:
+    """Variants of the score-head settings, run beside the study on some tasks, heads and seeds (issue 20,
+    item 6). A variant is a dict of ``ScoreHeadConfig`` fields over ``head_settings.score``; ``variant_heads``
+    restricts a variant to some heads (e.g. one whose two settings coincide for a geometry). The variant equal
+    to the study's own settings (``same_as_study``) takes the study's runs of those seeds instead of new ones."""
+
+    tasks: list[str] = field(default_factory=list)
+    heads: list[str] = field(default_factory=list)
+    seeds: list[int] = field(default_factory=list)
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    variant_heads: dict[str, list[str]] = field(default_factory=dict)
+    same_as_study: str | None = None
+
+    def __post_init__(self) -> None:
+        bad = sorted(set(self.variant_heads) - set(self.variants)) + (
+            [self.same_as_study] if self.same_as_study and self.same_as_study not in self.variants else [])
+        if bad:
+            raise ValueError(f"study.ablation: {bad} name no variant; variants are {sorted(self.variants)}")
+
+
+@dataclass
 class StudyConfig:
     name: str = "geometry_study"
     tasks: list[str] = field(default_factory=lambda: list(TASKS))
@@ -57,6 +107,11 @@ class StudyConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     head_settings: dict[str, Any] = field(default_factory=dict)  # {"l1": {...}, "score": {...}}
+    # the score heads' sigma_max and prior by one rule (sampler_rule.py); null: head_settings say them
+    sampler_rule: SamplerRule | None = None
+    analysis: AnalysisPlan = field(default_factory=AnalysisPlan)
+    ablation: AblationConfig | None = None
+    floor_bank: int = 1024  # truth samples per test observation behind each geometry's floor (floors.py)
     task_configs: TaskConfigs = field(default_factory=TaskConfigs)
     quick: QuickConfig = field(default_factory=QuickConfig)
 

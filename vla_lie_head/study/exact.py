@@ -52,16 +52,19 @@ def delta_exact_denoiser(task: DeltaTask, scenes: Scenes, repeats: int, schedule
 
 def delta_exact_samples(task: DeltaTask, scenes: Scenes, m: int, *, sigma_min: float, sigma_max: float,
                         num_steps: int, eta: float, prior_actions: np.ndarray | None = None,
-                        seed: int = 0) -> np.ndarray:
+                        seed: int = 0, prior_bank: torch.Tensor | None = None) -> np.ndarray:
     """``m`` chunks per scene from the heads' sampler with the exact denoiser -> ``(N, m, H, 7)``.
 
     ``prior_actions`` (training targets, ``(..., 7)``): the data prior from their exact state statistics,
-    as the heads use it with ``prior: data``; ``None``: the standard prior.
+    as the heads use it with ``prior: data``; ``prior_bank`` (states): the exact t = 1 marginal (``prior:
+    marginal``); neither: the standard prior.
     """
     geo = build_geometry("euclidean", rot_scale=task.rot_scale)
     schedule = build_schedule("ve", sigma_min, sigma_max)
     prior = {}
-    if prior_actions is not None:
+    if prior_bank is not None:
+        prior = {"prior_bank": prior_bank.double()}
+    elif prior_actions is not None:
         st = state_statistics(geo, torch.as_tensor(prior_actions, dtype=torch.float64), "delta")
         prior = {"prior_mean": torch.as_tensor(st.mean), "prior_std": torch.as_tensor(st.std)}
     n, h = len(scenes), task.chunk_size

@@ -64,11 +64,12 @@ def energy_distance(samples: np.ndarray, truth: np.ndarray, rot_scale: float) ->
 def mode_metrics(samples: np.ndarray, modes: ModeCenters, rot_scale: float, tolerance: float) -> dict[str, float]:
     """Precision, coverage, mode-weight error and off-mode fraction of ``samples (N, M, H, 7)``.
 
-    Each sample goes to its nearest support point (``modes.centers``); it *hits* that point's mode when
-    ``D < tolerance``. precision = mean ``D`` to the nearest support point; coverage = fraction of the
-    true modes (weight > 0) hit by at least one sample; mode-weight error = total variation
-    ``0.5 (sum_k |w_hat_k - w_k| + off)`` with ``w_hat_k`` the fraction of samples hitting mode k and
-    ``off`` the fraction hitting none (a mode the truth does not have).
+    Each sample goes to its nearest support point (``modes.centers``) and so to that point's mode.
+    precision = mean ``D`` to the nearest support point; mode-weight error = total variation
+    ``0.5 sum_k |w_hat_k - w_k|`` with ``w_hat_k`` the fraction of samples whose nearest mode is k, *without a
+    tolerance* (issue 20: with one, a head's trained precision of 0.4-0.9 made it measure "within tolerance"
+    more than mode weights); coverage = fraction of the true modes (weight > 0) that some sample *hits*
+    (``D < tolerance``); off-mode fraction = samples that hit no mode.
     """
     valid = modes.center_mode >= 0                                                 # (N, C)
     d = chunk_geodesic(samples[:, :, None], modes.centers[:, None], rot_scale)     # (N, M, C)
@@ -78,16 +79,16 @@ def mode_metrics(samples: np.ndarray, modes: ModeCenters, rot_scale: float, tole
     mode = np.take_along_axis(modes.center_mode, nearest, 1)                       # (N, M)
     hit = dmin < tolerance
     k = modes.weights.shape[1]
-    w_hat = np.stack([(hit & (mode == j)).mean(1) for j in range(k)], -1)        # (N, K)
-    off = 1.0 - w_hat.sum(-1)
+    w_near = np.stack([(mode == j).mean(1) for j in range(k)], -1)                # (N, K), sums to 1
+    w_hit = np.stack([(hit & (mode == j)).mean(1) for j in range(k)], -1)
     present = modes.weights > 0
-    tv = 0.5 * (np.abs(w_hat - modes.weights).sum(-1) + off)
-    covered = (w_hat > 0) & present
+    tv = 0.5 * np.abs(w_near - modes.weights).sum(-1)
+    covered = (w_hit > 0) & present
     return {
         "precision": float(dmin.mean()),
         "coverage": float(covered.sum() / present.sum()),
         "mode_weight_error": float(tv.mean()),
-        "off_mode_fraction": float(off.mean()),
+        "off_mode_fraction": float((~hit).mean()),
     }
 
 

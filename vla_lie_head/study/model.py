@@ -16,10 +16,11 @@ import torch
 from torch import nn
 
 from vla_lie_head.geometry import build_geometry
-from vla_lie_head.heads import state_statistics
+from vla_lie_head.heads import StateStatistics, target_to_state
 from vla_lie_head.heads.registry import HEAD_CONFIGS, build_head
 from vla_lie_head.normalization import DimensionStatistics
 
+from .sampler_rule import SamplerRule
 from .task_base import StudyTask
 
 
@@ -28,6 +29,9 @@ class EncoderConfig:
     hidden_dim: int = 256
     num_layers: int = 2
     feature_dim: int = 128
+    # the standardized observation itself reaches the head beside the MLP's features (every head alike):
+    # the fix for a conditioning bottleneck, measured by the linear probe of study/probe.py
+    pass_observation: bool = False
 
 
 class StateEncoder(nn.Module):
@@ -35,6 +39,7 @@ class StateEncoder(nn.Module):
 
     def __init__(self, obs_mean: np.ndarray, obs_std: np.ndarray, chunk_size: int, cfg: EncoderConfig) -> None:
         super().__init__()
+        self.pass_observation = cfg.pass_observation
         self.register_buffer("obs_mean", torch.as_tensor(obs_mean, dtype=torch.float32))
         self.register_buffer("obs_std", torch.as_tensor(np.maximum(obs_std, 1e-3), dtype=torch.float32))
         layers: list[nn.Module] = []
@@ -46,9 +51,17 @@ class StateEncoder(nn.Module):
         self.out = nn.Linear(width, chunk_size * cfg.feature_dim)
         self.chunk_size, self.feature_dim = chunk_size, cfg.feature_dim
 
+    @property
+    def output_dim(self) -> int:
+        """Width of the features the head gets: the MLP's, plus the observation's with ``pass_observation``."""
+        return self.feature_dim + (int(self.obs_mean.shape[0]) if self.pass_observation else 0)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = (obs.float() - self.obs_mean) / self.obs_std
-        return self.out(self.mlp(x)).reshape(obs.shape[0], self.chunk_size, self.feature_dim)
+        feats = self.out(self.mlp(x)).reshape(obs.shape[0], self.chunk_size, self.feature_dim)
+        if not self.pass_observation:
+            return feats
+        return torch.cat([feats, x[:, None].expand(-1, self.chunk_size, -1)], dim=-1)
 
 
 def head_config(head: str, task: StudyTask, settings: dict[str, Any]) -> dict[str, Any]:
@@ -59,7 +72,7 @@ def head_config(head: str, task: StudyTask, settings: dict[str, Any]) -> dict[st
     """
     cls = HEAD_CONFIGS[head]
     cfg: dict[str, Any] = {"name": head, "chunk_size": task.chunk_size}
-    cfg.update(settings.get("l1" if head == "l1" else "score", {}))
+    cfg.update(settings.get("l1" if head == "l1" else "score") or {})
     if head != "l1":
         cfg.update(rot_scale=task.rot_scale, target=task.target)
     unknown = sorted(set(cfg) - {f.name for f in dataclasses.fields(cls)})
@@ -69,7 +82,12 @@ def head_config(head: str, task: StudyTask, settings: dict[str, Any]) -> dict[st
 
 
 class StatePolicy(nn.Module):
-    """Encoder + head; speaks the task's 7-D actions on both sides."""
+    """Encoder + head; speaks the task's 7-D actions on both sides.
+
+    ``settings["sampler_rule"]`` (score heads; a :class:`SamplerRule` as a dict): the sampler settings follow
+    it (sigma_max from the geometry's own state spread, the exact t = 1 marginal as the prior); the values it
+    chose are kept in ``self.sampler_settings`` so every run records them.
+    """
 
     def __init__(self, task: StudyTask, head: str, obs: np.ndarray, actions: np.ndarray,
                  encoder: EncoderConfig, settings: dict[str, Any]) -> None:
@@ -78,11 +96,19 @@ class StatePolicy(nn.Module):
         self.encoder = StateEncoder(obs.mean(0), obs.std(0), task.chunk_size, encoder)
         stats = DimensionStatistics.from_samples(actions.reshape(-1, 7))
         cfg = head_config(head, task, settings)
-        state_stats = None
-        if head != "l1":  # exact statistics of the training targets in the geometry's own state space
-            geo = build_geometry(cfg.get("geometry") or head, rot_scale=task.rot_scale)
-            state_stats = state_statistics(geo, torch.as_tensor(actions, dtype=torch.float64), task.target)
-        self.head = build_head(cfg, encoder.feature_dim, stats, state_stats=state_stats)
+        self.sampler_settings: dict[str, Any] = {}
+        if head == "l1":
+            self.head = build_head(cfg, self.encoder.output_dim, stats)
+            return
+        # exact statistics of the training targets in the geometry's own state space
+        geo = build_geometry(cfg.get("geometry") or head, rot_scale=task.rot_scale)
+        states = target_to_state(geo, torch.as_tensor(actions, dtype=torch.float64), task.target)
+        state_stats = StateStatistics.from_states(states)
+        if settings.get("sampler_rule") is not None:
+            rule = SamplerRule(**settings["sampler_rule"])
+            cfg.update(rule.settings(geo, state_stats.std))
+            self.sampler_settings = {k: cfg[k] for k in ("sigma_max", "prior")}
+        self.head = build_head(cfg, self.encoder.output_dim, stats, state_stats=state_stats, target_states=states)
 
     def loss(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         return self.head.loss(self.encoder(obs), actions)

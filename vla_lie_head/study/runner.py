@@ -26,6 +26,9 @@ from vla_lie_head.utils.config import from_dict, to_dict
 from .config import StudyConfig
 from .evaluate import TEST_SEED, EvalConfig, evaluate_policy, evaluate_truth, make_test_set, sample_metrics
 from .exact import delta_exact_samples
+from .floors import floor_samples, median_floor
+from .model import StatePolicy
+from .probe import mode_probe
 from .task_delta import DeltaTask
 from .train import TrainConfig, train_run
 
@@ -37,10 +40,11 @@ class StudyJob:
     seed: int
     path: Path
     key: str
+    variant: str | None = None  # an ablation variant (study.ablation.variants), None: the study's settings
 
     @property
     def name(self) -> str:
-        return f"{self.task}/{self.head}-seed{self.seed}"
+        return f"{self.task}/{self.head}{'-' + self.variant if self.variant else ''}-seed{self.seed}"
 
     def done(self) -> bool:
         if not self.path.is_file():
@@ -60,10 +64,15 @@ def effective_configs(cfg: StudyConfig, quick: bool) -> tuple[TrainConfig, EvalC
     return train, ev, (cfg.quick.seeds if quick else cfg.seeds), out
 
 
-def head_settings(cfg: StudyConfig, task: str) -> dict:
-    """Per-head settings, with the task's score-head overrides (``score_<task>``) merged in."""
+def head_settings(cfg: StudyConfig, task: str, variant: str | None = None) -> dict:
+    """Per-head settings, with the task's score-head overrides (``score_<task>``) and an ablation variant's
+    fields merged in."""
     s = {k: dict(v) for k, v in cfg.head_settings.items() if not k.startswith("score_")}
     s.setdefault("score", {}).update(cfg.head_settings.get(f"score_{task}", {}))
+    if variant is not None:
+        s["score"].update(cfg.ablation.variants[variant])
+    if cfg.sampler_rule is not None:  # the score heads' sigma_max and prior, by one rule (sampler_rule.py)
+        s["sampler_rule"] = to_dict(cfg.sampler_rule)
     return s
 
 
@@ -71,16 +80,46 @@ def make_jobs(cfg: StudyConfig, quick: bool) -> tuple[list[StudyJob], list[str]]
     """The jobs, and a note per head that this checkout does not provide (skipped, reported)."""
     train, ev, seeds, out = effective_configs(cfg, quick)
     missing = [h for h in cfg.heads if h not in HEADS]
-    keys = {}
-    for task in cfg.tasks:
+
+    def key(task: str, variant: str | None = None) -> str:
         blob = json.dumps({"train": to_dict(train), "eval": to_dict(ev), "task": to_dict(getattr(cfg.task_configs, task)),
-                           "heads": head_settings(cfg, task)}, sort_keys=True)
-        keys[task] = hashlib.sha1(blob.encode()).hexdigest()[:16]
+                           "heads": head_settings(cfg, task, variant)}, sort_keys=True)
+        return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+    keys = {task: key(task) for task in cfg.tasks}
     # seed-major order: a study stopped part-way has the same seeds for every task and head
     jobs = [StudyJob(task, head, seed, out / "runs" / task / f"{head}-seed{seed}.json", keys[task])
             for seed in seeds for task in cfg.tasks for head in cfg.heads if head not in missing]
+    jobs += ablation_jobs(cfg, quick, out, key)
     notes = [f"head {h!r} is not registered in this checkout (vla_lie_head/heads/registry.py): not run" for h in missing]
     return jobs, notes
+
+
+def ablation_seeds(cfg: StudyConfig, quick: bool) -> list[int]:
+    """The ablation's seeds (in ``--quick``, those of its seeds that the quick study runs, else its first two)."""
+    ab = cfg.ablation
+    if ab is None:
+        return []
+    if not quick:
+        return list(ab.seeds)
+    return [s for s in ab.seeds if s in cfg.quick.seeds] or cfg.quick.seeds[:2]
+
+
+def ablation_jobs(cfg: StudyConfig, quick: bool, out: Path, key) -> list[StudyJob]:
+    """One job per (variant, task, head, seed) of ``study.ablation``, except the variant equal to the study's."""
+    ab = cfg.ablation
+    if ab is None:
+        return []
+    jobs = []
+    for seed in ablation_seeds(cfg, quick):
+        for task in [t for t in ab.tasks if t in cfg.tasks]:  # the study's own tasks and heads only
+            for variant in ab.variants:
+                if variant == ab.same_as_study:
+                    continue
+                for head in [h for h in ab.variant_heads.get(variant, ab.heads) if h in cfg.heads]:
+                    path = out / "ablation" / task / f"{head}-{variant}-seed{seed}.json"
+                    jobs.append(StudyJob(task, head, seed, path, key(task, variant), variant))
+    return jobs
 
 
 def _run_job(cfg_dict: dict, job: StudyJob, quick: bool, runs_dir: str) -> dict:
@@ -91,16 +130,19 @@ def _run_job(cfg_dict: dict, job: StudyJob, quick: bool, runs_dir: str) -> dict:
     task = cfg.task_configs.build(job.task)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        policy, curve = train_run(task, job.head, job.seed, train, head_settings(cfg, job.task))
+        policy, curve = train_run(task, job.head, job.seed, train, head_settings(cfg, job.task, job.variant))
         train_s = time.perf_counter() - t0
         metrics = evaluate_policy(policy, task, make_test_set(task, ev), ev, job.seed)
+        if job.task == "delta":  # does the conditioning carry the modes? (issue 20, item 4)
+            metrics["probe"] = mode_probe(policy, task, job.seed)
     except Exception as e:  # a failed job is recorded, the others go on
         return {"name": job.name, "status": f"failed: {type(e).__name__}: {e}",
                 "traceback": traceback.format_exc(limit=6)}
-    weights = Path(runs_dir) / ("quick" if quick else "full") / job.task / f"{job.head}-seed{job.seed}.pt"
+    weights = Path(runs_dir) / ("quick" if quick else "full") / job.task / (job.path.stem + ".pt")
     weights.parent.mkdir(parents=True, exist_ok=True)
     torch.save(policy.state_dict(), weights)
-    res = {"task": job.task, "head": job.head, "seed": job.seed, "key": job.key, "curve": curve,
+    res = {"task": job.task, "head": job.head, "seed": job.seed, "key": job.key, "variant": job.variant,
+           "sampler_settings": getattr(policy, "sampler_settings", {}), "curve": curve,
            "metrics": metrics, "train_seconds": train_s, "total_seconds": time.perf_counter() - t0,
            "cpu_seconds": time.process_time() - c0,
            "num_parameters": sum(p.numel() for p in policy.parameters())}
@@ -137,28 +179,101 @@ def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print
     return results
 
 
-def truth_references(cfg: StudyConfig, quick: bool) -> dict[str, dict]:
-    """Per task: the metrics of the truth itself (an independent draw scored by the same code); for ``delta``
-    also ``exact_sampler``: the score heads' sampler with the exact denoiser (:mod:`.exact`), its floor."""
-    train, ev, _, _ = effective_configs(cfg, quick)
+def truth_references(cfg: StudyConfig, quick: bool, progress=print) -> dict[str, dict]:
+    """Per task: the metrics of the truth itself (an independent draw scored by the same code); ``floors``: per
+    head, its own sampler driven by the empirical-exact denoiser (:mod:`.floors`; cached in ``floors.json``);
+    for ``delta`` also ``exact_sampler``: the euclidean sampler with delta's closed-form denoiser (:mod:`.exact`)."""
+    train, ev, _, out_dir = effective_configs(cfg, quick)
+    cache = FloorCache(out_dir / "floors.json")
     out = {}
     for name in cfg.tasks:
         task = cfg.task_configs.build(name)
         test = make_test_set(task, ev)
         out[name] = evaluate_truth(task, test, ev)
+        out[name]["floors"] = {head: cache.get(floor_key(cfg, quick, name, head),
+                                               lambda h=head: _floor_metrics(cfg, quick, task, test, h, progress))
+                               for head in cfg.heads if head in HEADS}
         if isinstance(task, DeltaTask):
             out[name]["exact_sampler"] = _exact_sampler_metrics(cfg, task, test, train, ev)
+    cache.save()
     return out
 
 
+def floor_key(cfg: StudyConfig, quick: bool, task: str, head: str) -> str:
+    train, ev, seeds, _ = effective_configs(cfg, quick)
+    blob = json.dumps({"task": to_dict(getattr(cfg.task_configs, task)), "head": head, "bank": cfg.floor_bank,
+                       "pool": train.pool_scenes, "seed": seeds[0], "eval": to_dict(ev),
+                       "settings": head_settings(cfg, task)}, sort_keys=True)
+    return f"{task}/{head}/" + hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+class FloorCache:
+    """``floors.json``: the floors are minutes of sampling and change only with their settings (the key)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self.data = json.loads(path.read_text()) if path.is_file() else {}
+        except (OSError, json.JSONDecodeError):
+            self.data = {}
+        self.used: dict = {}
+
+    def get(self, key: str, compute) -> dict:
+        if key not in self.data:
+            self.data[key] = compute()
+        self.used[key] = self.data[key]
+        return self.data[key]
+
+    def save(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        text = json.dumps(dict(sorted(self.used.items())), indent=1, sort_keys=True)
+        if not self.path.is_file() or self.path.read_text() != text:
+            tmp = self.path.with_suffix(".json.tmp")
+            tmp.write_text(text)
+            tmp.replace(self.path)
+
+
+def _floor_metrics(cfg: StudyConfig, quick: bool, task, test, head: str, progress) -> dict:
+    """A head's floor on ``task``: its sampler settings as seed 0's run has them (statistics, sigma rule, prior
+    bank), with the empirical-exact denoiser on ``floor_bank`` truth samples per test observation."""
+    train, ev, seeds, _ = effective_configs(cfg, quick)
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seeds[0])  # the pool and training targets of train_run
+    pool = task.draw_scenes(train.pool_scenes, rng)
+    actions = task.sample_truth(pool, 1, rng)[:, 0]
+    bank = task.sample_truth(test.scenes, cfg.floor_bank, np.random.default_rng(TEST_SEED + 77))
+    if head == "l1":
+        res = sample_metrics(task, test, median_floor(bank, ev.num_samples))
+    else:
+        policy = StatePolicy(task, head, pool.obs, actions.astype(np.float32), train.encoder,
+                             head_settings(cfg, task.name))
+        sh = policy.head
+        prior = {"data": {"prior_mean": sh.twist_mean, "prior_std": sh.twist_std},
+                 "marginal": {"prior_bank": getattr(sh, "prior_bank", None)}}.get(sh.cfg.prior, {})
+        kw = dict(num_steps=ev.num_inference_steps, prior=prior, grip=task.grip, seed=TEST_SEED)
+        res = sample_metrics(task, test, floor_samples(sh.geometry, sh.schedule, bank, sh.cfg.target,
+                                                      ev.num_samples, eta=0.0, **kw))
+        res["stochastic"] = sample_metrics(task, test, floor_samples(sh.geometry, sh.schedule, bank, sh.cfg.target,
+                                                                     ev.num_samples, eta=1.0, **kw))
+        res["sampler_settings"] = policy.sampler_settings
+    progress(f"  floor {task.name}/{head}: energy distance {res['energy_distance']:.4f} "
+             f"({time.perf_counter() - t0:.0f} s)")
+    return res
+
+
 def _exact_sampler_metrics(cfg: StudyConfig, task: DeltaTask, test, train: TrainConfig, ev: EvalConfig) -> dict:
-    """The study's score settings (sigma range, prior, K) with the exact denoiser; statistics as seed 0's."""
-    score = head_settings(cfg, task.name)["score"]
+    """The euclidean head's sampler settings as seed 0's run has them (sigma rule, prior) with delta's closed-form
+    denoiser: a check of the empirical-exact floor of the same geometry."""
     rng = np.random.default_rng(cfg.seeds[0] if cfg.seeds else 0)  # the pool and statistics of train_run
     pool = task.draw_scenes(train.pool_scenes, rng)
-    prior = task.sample_truth(pool, 1, rng)[:, 0] if score.get("prior", "standard") == "data" else None
-    kw = dict(sigma_min=score.get("sigma_min", 0.002), sigma_max=score.get("sigma_max", 1.0),
-              num_steps=ev.num_inference_steps, prior_actions=prior, seed=TEST_SEED)
+    actions = task.sample_truth(pool, 1, rng)[:, 0]
+    policy = StatePolicy(task, "euclidean", pool.obs, actions.astype(np.float32), train.encoder,
+                         head_settings(cfg, task.name))
+    sh = policy.head
+    prior = {"prior_bank": sh.prior_bank} if sh.cfg.prior == "marginal" else (
+        {"prior_actions": actions} if sh.cfg.prior == "data" else {})
+    kw = dict(sigma_min=sh.schedule.sigma_min, sigma_max=sh.schedule.sigma_max,
+              num_steps=ev.num_inference_steps, seed=TEST_SEED, **prior)
     res = sample_metrics(task, test, delta_exact_samples(task, test.scenes, ev.num_samples, eta=0.0, **kw))
     res["stochastic"] = sample_metrics(task, test, delta_exact_samples(task, test.scenes, ev.num_samples,
                                                                        eta=1.0, **kw))
@@ -175,7 +290,7 @@ def run_study(cfg: StudyConfig, quick: bool = False, progress=print) -> Path:
 
     t0 = time.perf_counter()
     jobs, notes = make_jobs(cfg, quick)
-    notes = list(cfg.report_notes) + notes
+    notes = ([] if quick else list(cfg.report_notes)) + notes  # the full study's notes are not the quick run's
     for n in notes:
         progress(f"note: {n}")
     if cfg.report_only:
@@ -188,9 +303,10 @@ def run_study(cfg: StudyConfig, quick: bool = False, progress=print) -> Path:
                      + ", ".join(missing_runs))
     for r in failures:
         notes.append(f"{r['name']} {r['status']}")
-    truth = truth_references(cfg, quick)
+    truth = truth_references(cfg, quick, progress)
     wall = time.perf_counter() - t0
-    return write_study_report(cfg, quick, load_results(jobs), truth, notes, wall, progress)
+    return write_study_report(cfg, quick, load_results(jobs), truth, notes, wall, progress,
+                              ablation_seeds=ablation_seeds(cfg, quick))
 
 
 __all__ = ["StudyJob", "make_jobs", "run_jobs", "run_study", "truth_references"]

@@ -1,0 +1,141 @@
+"""Issue 20's instrument: the continuous denoiser input, L_pos on the executed position, the exact marginal prior."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from vla_lie_head.geometry import build_geometry, se3_exp
+from vla_lie_head.heads.registry import build_head
+from vla_lie_head.heads.samplers import bank_centers, sample
+from vla_lie_head.heads.schedules import build_schedule
+from vla_lie_head.heads.score import ScoreHeadConfig
+from vla_lie_head.heads.targets import executed_translation
+from vla_lie_head.normalization import DimensionStatistics
+
+GEOMETRIES = ["euclidean", "lie", "so3xr3", "rotmat9", "rot6d"]
+
+
+def _across_the_cut(eps: float = 1e-3) -> tuple[torch.Tensor, torch.Tensor]:
+    """Two rotations 2 eps apart on either side of the axis-angle cut: rotvecs (pi - eps) u and -(pi - eps) u."""
+    u = torch.tensor([0.6, -0.8, 0.0], dtype=torch.float64)
+    return (math.pi - eps) * u, -(math.pi - eps) * u
+
+
+@pytest.mark.parametrize("name", ["lie", "so3xr3"])
+def test_the_group_embedding_is_continuous_where_principal_log_jumps(name: str) -> None:
+    """Two poses 2 mrad apart on either side of the cut: principal-log states ~2 pi apart, embeddings not."""
+    geo, eu = build_geometry(name), build_geometry("euclidean")
+    w1, w2 = _across_the_cut()
+    p = torch.tensor([0.3, 0.1, -0.2], dtype=torch.float64)
+    x1 = geo.pose_to_state(eu.state_to_pose(torch.cat([w1, p]))[0], p)
+    x2 = geo.pose_to_state(eu.state_to_pose(torch.cat([w2, p]))[0], p)
+    assert float((x1[:3] - x2[:3]).norm()) > 6.0                         # principal log: a jump of ~2 pi
+    assert float((geo.embed(x1) - geo.embed(x2)).norm()) < 0.01           # the embedding: 2 sqrt(2) mrad
+
+
+def test_the_lie_embedding_is_the_group_element() -> None:
+    geo = build_geometry("lie")
+    x = torch.randn(7, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    T = se3_exp(x)
+    e = geo.embed(x)
+    assert torch.allclose(e[:, :9], T[:, :3, :3].reshape(7, 9)) and torch.allclose(e[:, 9:], T[:, :3, 3])
+
+
+@pytest.mark.parametrize("name", ["euclidean", "rotmat9", "rot6d"])
+def test_a_flat_state_is_its_own_embedding(name: str) -> None:
+    """exp of a flat axis-angle is not one-to-one past pi, so the flat geometries keep their state as it is."""
+    geo = build_geometry(name)
+    x = torch.randn(3, geo.state_dim, dtype=torch.float64)
+    assert geo.embedding_dim == geo.state_dim and torch.equal(geo.embed(x), x)
+
+
+def test_executed_translation_is_the_poses_position_for_lie_and_the_coordinate_elsewhere() -> None:
+    """The issue-20 finding: lie's state translation on poses is J_l(omega)^-1 p, not p; at the cut it jumps."""
+    w1, _ = _across_the_cut(0.02)
+    p = torch.tensor([0.2, -0.1, 0.3], dtype=torch.float64)
+    R = build_geometry("euclidean").state_to_pose(torch.cat([w1, p]))[0]
+    for name in GEOMETRIES:
+        geo = build_geometry(name, rot_scale=math.pi)
+        x = geo.pose_to_state(R, p)
+        assert torch.allclose(executed_translation(geo, x, "pose"), p, atol=1e-9)
+        assert torch.equal(executed_translation(geo, x, "delta"), x[..., geo.translation])
+    lie = build_geometry("lie")
+    assert float((lie.pose_to_state(R, p)[3:] - p).norm()) > 0.3         # the state coordinate is not p
+
+
+def _head(name: str, **kw) -> torch.nn.Module:
+    acts = np.random.default_rng(0).uniform(-1, 1, (256, 4, 7)).astype(np.float32)
+    stats = DimensionStatistics.from_samples(acts.reshape(-1, 7))
+    cfg = {"name": name, "chunk_size": 4, "width": 32, "num_layers": 1, "num_attention_heads": 2,
+           "noise_embedding_dim": 16, "gripper_hidden_dim": 16, **kw}
+    return build_head(cfg, 12, stats)
+
+
+@pytest.mark.parametrize("name", GEOMETRIES)
+@pytest.mark.parametrize("target", ["delta", "pose"])
+def test_every_geometry_trains_and_samples_with_the_fair_settings(name: str, target: str) -> None:
+    head = _head(name, target=target, denoiser_input="embedding", precondition=False,
+                 pos_loss_coordinates="executed", prior="marginal", prior_bank_size=64)
+    assert head.denoiser.step_in.in_features == head.geometry.embedding_dim
+    assert tuple(head.prior_bank.shape) == (64, 4, head.state_dim)
+    feats = torch.randn(3, 4, 12)
+    acts = torch.as_tensor(np.random.default_rng(1).uniform(-1, 1, (3, 4, 7)), dtype=torch.float32)
+    loss, info = head.loss(feats, acts)
+    loss.backward()
+    assert math.isfinite(info["loss_pos"]) and head.denoiser.step_in.weight.grad is not None
+    out = head.predict(feats, generator=torch.Generator().manual_seed(0))
+    assert out.shape == (3, 4, 7) and torch.isfinite(out).all()
+
+
+def test_executed_l_pos_is_zero_for_an_exact_position_across_the_cut_and_state_l_pos_is_not() -> None:
+    """A clean estimate with the exact position and a 0.02 rad rotation error that crosses the cut pays L_pos in
+    lie's state coordinates (J_l^-1 p jumps) but nothing in executed coordinates."""
+    lie = build_geometry("lie", rot_scale=math.pi)
+    w1, w2 = _across_the_cut(0.01)
+    p = torch.tensor([[0.3, 0.2, -0.1]], dtype=torch.float64)
+    eu = build_geometry("euclidean")
+    x0 = lie.pose_to_state(eu.state_to_pose(torch.cat([w1[None], p], -1))[0], p)
+    x0_hat = lie.pose_to_state(eu.state_to_pose(torch.cat([w2[None], p], -1))[0], p)
+    state_err = float(((x0_hat[..., 3:] - x0[..., 3:]) ** 2).mean())
+    exec_err = float(((executed_translation(lie, x0_hat, "pose") - executed_translation(lie, x0, "pose")) ** 2).mean())
+    assert state_err > 1e-2 and exec_err < 1e-20
+
+
+def test_the_embedding_input_refuses_a_state_skip_and_per_dim_noise() -> None:
+    with pytest.raises(ValueError, match="precondition: false"):
+        ScoreHeadConfig(name="lie", denoiser_input="embedding", precondition=True)
+    with pytest.raises(ValueError, match="sigma_in_data_std"):
+        ScoreHeadConfig(name="lie", denoiser_input="embedding", precondition=False, sigma_in_data_std=True)
+    with pytest.raises(ValueError, match="pos_loss_coordinates"):
+        ScoreHeadConfig(name="lie", pos_loss_coordinates="pose")
+
+
+@pytest.mark.parametrize("name", ["euclidean", "lie"])
+def test_the_marginal_prior_is_the_forward_process_at_t1(name: str) -> None:
+    """The prior draw is exactly perturb(x0, eps, s_1), x0 from the bank, eps then the indices from the generator;
+    with a list of generators, row b depends on generator b only (a batched call equals single calls)."""
+    geo, sched = build_geometry(name), build_schedule("ve", 0.02, 0.9)
+    bank = torch.randn(50, 2, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(3)) * 0.3
+    captured = {}
+
+    def spy(x, t):
+        captured.setdefault("x", x.clone())
+        return torch.zeros_like(x)
+
+    sample(geo, sched, spy, (4, 2, 6), num_steps=1, generator=torch.Generator().manual_seed(7),
+           dtype=torch.float64, prior_bank=bank, fused=False)
+    g = torch.Generator().manual_seed(7)
+    eps = torch.randn((4, 2, 6), generator=g, dtype=torch.float64)
+    centers = bank_centers(bank, 4, g)
+    assert torch.allclose(captured["x"], geo.perturb(centers, eps, 0.9), atol=1e-12)
+    gens = [torch.Generator().manual_seed(s) for s in (1, 2, 3)]
+    batched, _ = sample(geo, sched, lambda x, t: torch.zeros_like(x), (3, 2, 6), num_steps=2, generator=gens,
+                        dtype=torch.float64, prior_bank=bank)
+    single = [sample(geo, sched, lambda x, t: torch.zeros_like(x), (1, 2, 6), num_steps=2,
+                     generator=[torch.Generator().manual_seed(s)], dtype=torch.float64, prior_bank=bank)[0]
+              for s in (1, 2, 3)]
+    assert torch.allclose(batched, torch.cat(single), atol=1e-12)
