@@ -139,3 +139,48 @@ def test_the_marginal_prior_is_the_forward_process_at_t1(name: str) -> None:
                      generator=[torch.Generator().manual_seed(s)], dtype=torch.float64, prior_bank=bank)[0]
               for s in (1, 2, 3)]
     assert torch.allclose(batched, torch.cat(single), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["lie", "so3xr3"])
+def test_the_group_mean_of_poses_around_a_half_turn_is_that_pose(name: str) -> None:
+    """Rotations scattered symmetrically around exp((pi - 0.05) x): principal logs straddle the cut, so their
+    arithmetic mean is far from every one of them; the Karcher mean is the centre."""
+    geo, eu = build_geometry(name), build_geometry("euclidean")
+    center = torch.tensor([math.pi - 0.05, 0, 0, 0.1, 0.2, 0.3], dtype=torch.float64)
+    d = torch.randn(64, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 0.1
+    pts = geo.perturb(center.expand(64, 6), torch.cat([d, -d])[:64], 1.0)
+    pts = torch.cat([pts, geo.perturb(center.expand(64, 6), -d, 1.0)])
+    m = geo.mean(pts)
+    assert float(geo.relative(center, m).norm()) < 1e-6
+    assert float(eu.relative(center, pts.mean(0)).norm()) > 0.5        # the flat mean of principal logs is off
+
+
+@pytest.mark.parametrize("name", GEOMETRIES)
+def test_the_tangent_skip_is_the_flat_one_for_flat_geometries_and_continuous_at_the_cut(name: str) -> None:
+    head_t = _head(name, target="pose", skip="tangent", prior_bank_size=8)
+    head_f = _head(name, target="pose", skip="flat", prior_bank_size=8)
+    head_t.load_state_dict(head_f.state_dict(), strict=False)
+    torch.nn.init.normal_(head_f.denoiser.out.weight)
+    head_t.denoiser.out.weight.data.copy_(head_f.denoiser.out.weight.data)
+    feats, t = torch.randn(2, 4, 12), torch.full((2,), 0.7)
+    x = torch.randn(2, 4, head_f.state_dim) * 0.2
+    z_t, z_f = head_t.denoise(head_t.encode(feats), x, t), head_f.denoise(head_f.encode(feats), x, t)
+    if not head_t.geometry.is_lie_group:
+        assert torch.equal(z_t, z_f)
+        return
+    # the skip part alone (zero residual): continuous across the principal-log cut, unlike the flat skip
+    head_t.denoiser.out.weight.data.zero_()
+    head_f.denoiser.out.weight.data.zero_()
+    head_t.skip_center.copy_(torch.tensor([math.pi - 0.2, 0, 0, 0, 0, 0]))
+    head_f.twist_mean.copy_(torch.tensor([math.pi - 0.2, 0, 0, 0, 0, 0]))
+    w1, w2 = _across_the_cut(1e-3)
+    geo = head_t.geometry
+    eu = build_geometry("euclidean")
+    p = torch.tensor([0.1, 0.0, 0.2], dtype=torch.float64)
+    x1 = geo.pose_to_state(eu.state_to_pose(torch.cat([w1, p]))[0], p).float()
+    x2 = geo.pose_to_state(eu.state_to_pose(torch.cat([w2, p]))[0], p).float()
+    both = torch.stack([x1, x2])[:, None].expand(2, 4, 6).contiguous()
+    for head, continuous in ((head_t, True), (head_f, False)):
+        z = head.denoise(head.encode(feats), both, t)
+        jump = float((z[0] - z[1]).detach().norm())
+        assert (jump < 0.05) if continuous else (jump > 1.0), (head.cfg.skip, jump)

@@ -95,6 +95,25 @@ class ActionGeometry(ABC):
         z_hat, s = self._checked(f"{self.name}.clean_estimate", x_t, z_hat, sigma, ("x_t", "z_hat"))
         return self._move(x_t, -(s * z_hat))
 
+    def relative(self, x_from: torch.Tensor, x_to: torch.Tensor) -> torch.Tensor:
+        """The step ``d`` with ``x_to = _move(x_from, d)`` (broadcasting): ``log(exp(x_from)^-1 exp(x_to))`` for the
+        twist geometries (``exp(-x) = exp(x)^-1``), ``x_to - x_from`` for the flat ones -- the geometry's own
+        tangent coordinates of ``x_to`` at ``x_from`` (``s z`` when ``x_to = perturb(x_from, z, s)``)."""
+        x_from, x_to = torch.broadcast_tensors(-x_from, x_to)
+        return self._move(x_from.contiguous(), x_to.contiguous())
+
+    def mean(self, x: torch.Tensor, iters: int = 20) -> torch.Tensor:
+        """The geometry's mean of states ``x (N, D)``: the arithmetic mean for the flat geometries, the Karcher
+        (Frechet) mean in the geometry's own tangent coordinates for the twist ones (fixed-point iteration
+        ``m <- _move(m, mean_j relative(m, x_j))`` from the first state), so it does not depend on where the
+        principal log cuts."""
+        m = x.mean(0) if not self.is_lie_group else x[0]
+        if not self.is_lie_group:
+            return m
+        for _ in range(iters):
+            m = self._move(m, self.relative(m, x).mean(0))
+        return m
+
     # ------------------------------------------------------------------ distance
     def distance(self, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(rotation angle of R_a^T R_b in [0, pi], |p_a - p_b|) between the poses exp(twist(a)), exp(twist(b)).

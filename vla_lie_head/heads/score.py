@@ -77,6 +77,7 @@ from vla_lie_head.normalization import DimensionStatistics
 PRIORS = ("standard", "data", "marginal")
 LOSS_WEIGHTINGS = ("none", "edm")
 DENOISER_INPUTS = ("state", "embedding")
+SKIPS = ("flat", "tangent")
 POS_LOSS_COORDINATES = ("state", "executed")
 
 
@@ -111,6 +112,9 @@ class ScoreHeadConfig:
     lambda_pos: float = 1.0
     lambda_gripper: float = 1.0
     precondition: bool = True  # EDM-style skip: z_hat = linear estimate + c_out * network (see denoise)
+    # the skip's coordinates: "flat": the state minus the state mean | "tangent": the geometry's own tangent
+    # coordinates at the data's group mean (geometry.relative / geometry.mean); the same for the flat geometries
+    skip: str = "flat"
     loss_weighting: str = "none"  # "none" | "edm" (unit weight on the network residual, see the docstring)
     sigma_in_data_std: bool = False  # noise level per state dim in units of the data's std
 
@@ -121,7 +125,7 @@ class ScoreHeadConfig:
             self.geometry = self.name
         choices = {"geometry": sorted(GEOMETRIES), "target": TARGETS, "prior": PRIORS,
                    "loss_weighting": LOSS_WEIGHTINGS, "denoiser_input": DENOISER_INPUTS,
-                   "pos_loss_coordinates": POS_LOSS_COORDINATES}
+                   "pos_loss_coordinates": POS_LOSS_COORDINATES, "skip": SKIPS}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
                 raise ValueError(f"ScoreHeadConfig.{key}: unknown {getattr(self, key)!r}; expected one of {list(valid)}")
@@ -145,9 +149,10 @@ class ScoreHeadConfig:
             if not getattr(self, key) >= 0:
                 raise ValueError(f"ScoreHeadConfig.{key} must be >= 0, got {getattr(self, key)!r}")
         build_schedule(self.schedule, self.sigma_min, self.sigma_max)  # validates the sigma range
-        if self.denoiser_input == "embedding" and self.precondition:
-            raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' takes no preconditioning skip (the skip is "
-                             "a flat Gaussian posterior in state coordinates); set precondition: false")
+        if self.denoiser_input == "embedding" and self.precondition and self.skip == "flat":
+            raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' takes no flat preconditioning skip (a "
+                             "Gaussian posterior in principal-log state coordinates); set precondition: false or "
+                             "skip: tangent")
         if self.denoiser_input == "embedding" and self.sigma_in_data_std:
             raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' standardizes the embedding by the noise "
                              "level itself; sigma_in_data_std must be false")
@@ -187,8 +192,15 @@ class ScoreMatchingHead(ActionHead):
         # Saved under the original names, so policy directories written before the state geometries load.
         self.register_buffer("twist_mean", torch.as_tensor(state_stats.mean, dtype=torch.float32))
         self.register_buffer("twist_std", torch.as_tensor(state_stats.std, dtype=torch.float32))
-        if embed or cfg.prior == "marginal":
+        tangent = cfg.precondition and cfg.skip == "tangent"
+        if embed or cfg.prior == "marginal" or tangent:
             states = self._training_states(action_stats, target_states)
+            if tangent:  # the skip's centre (the group mean) and the tangent spread around it
+                flat = states.reshape(-1, self.state_dim)
+                center = self.geometry.mean(flat)
+                spread = StateStatistics.from_states(self.geometry.relative(center, flat))
+                self.register_buffer("skip_center", center.float())
+                self.register_buffer("skip_std", torch.as_tensor(spread.std, dtype=torch.float32))
             if embed:
                 es = embedding_statistics(self.geometry, states)
                 self.register_buffer("embed_mean", torch.as_tensor(es.mean, dtype=torch.float32))
@@ -236,24 +248,35 @@ class ScoreMatchingHead(ActionHead):
     def denoise(self, cond: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Predicted noise ``z_hat (B, H, state_dim)`` (float32) at diffusion times ``t (B,)``.
 
-        Input ``state``: ``(x_t - a mu) / sqrt(a^2 std^2 + (s n)^2)`` per state dim, with the flat skip below
-        when ``precondition``. Input ``embedding``: the same standardization applied to ``geometry.embed(x_t)``
-        (continuous and one-to-one) with the clean embedding's statistics, no skip: one rule for every geometry.
+        Input ``state``: ``(x_t - a mu) / sqrt(a^2 std^2 + (s n)^2)`` per state dim. Input ``embedding``: the
+        same standardization applied to ``geometry.embed(x_t)`` (continuous and one-to-one) with the clean
+        embedding's statistics. With ``precondition`` the output is a skip plus a scaled residual: ``flat`` in
+        state coordinates (below), ``tangent`` in the geometry's own (:meth:`_tangent_skip`).
         """
         a, s, sn = self._levels(t)
-        if self.cfg.denoiser_input == "embedding":
-            e = self.geometry.embed(x_t.float())
-            e_in = (e - a * self.embed_mean) / torch.sqrt((a * self.embed_std) ** 2 + s**2)
-            return self.denoiser(cond, e_in, torch.log(s[:, 0, 0]) / 4.0).float()
         centered = x_t.float() - a * self.twist_mean
         var = (a * self.twist_std) ** 2 + sn**2
-        x_in = centered / torch.sqrt(var)
+        if self.cfg.denoiser_input == "embedding":
+            e = self.geometry.embed(x_t.float())
+            x_in = (e - a * self.embed_mean) / torch.sqrt((a * self.embed_std) ** 2 + s**2)
+        else:
+            x_in = centered / torch.sqrt(var)
         c_noise = torch.log(s[:, 0, 0]) / 4.0
         out = self.denoiser(cond, x_in, c_noise).float()
         if not self.cfg.precondition:
             return out
+        if self.cfg.skip == "tangent":
+            return self._tangent_skip(x_t, a, sn, out)
         # z_hat = E[z | x_t] under a Gaussian prior on x0 (flat approximation) + a unit-scale residual.
         return sn * centered / var + (a * self.twist_std) / torch.sqrt(var) * out
+
+    def _tangent_skip(self, x_t: torch.Tensor, a: torch.Tensor, sn: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        """``z_hat = s d / var + (a std / sqrt var) N``, ``d`` = the geometry's own tangent coordinates of ``x_t`` at
+        the data's (group) mean ``a m``: the flat skip written in each geometry's own coordinates (identical to it
+        for the flat geometries), continuous wherever ``x_t`` is less than a half turn from the mean."""
+        d = self.geometry.relative(a * self.skip_center, x_t.float())
+        var = (a * self.skip_std) ** 2 + sn**2
+        return sn * d / var + (a * self.skip_std) / torch.sqrt(var) * out
 
     def edm_weight(self, t: torch.Tensor) -> torch.Tensor:
         """EDM's weighting for noise prediction, ``var / (a std)^2`` per dim, (B, 1, state_dim)."""

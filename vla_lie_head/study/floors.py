@@ -54,13 +54,8 @@ def noise_log_jacobian(geometry: ActionGeometry, rel: torch.Tensor) -> torch.Ten
 
 
 def relative_noise(geometry: ActionGeometry, x0: torch.Tensor, x_t: torch.Tensor) -> torch.Tensor:
-    """``s z`` that the geometry's noising takes from ``x0`` to ``x_t`` (broadcasting): ``_move(-x0, x_t)``.
-
-    For the twist geometries ``exp(-x0) = exp(x0)^-1``, so this is ``log(exp(x0)^-1 exp(x_t))``; for the flat
-    ones ``x_t - x0``.
-    """
-    x0, x_t = torch.broadcast_tensors(-x0, x_t)
-    return geometry._move(x0.contiguous(), x_t.contiguous())
+    """``s z`` that the geometry's noising takes from ``x0`` to ``x_t`` (broadcasting): ``geometry.relative``."""
+    return geometry.relative(x0, x_t)
 
 
 def empirical_denoiser(geometry: ActionGeometry, schedule: NoiseSchedule, bank: torch.Tensor, repeats: int,

@@ -67,8 +67,9 @@ def plateau_summary(results: list[dict]) -> dict:
     """Per run, the relative validation change over the last quarter; which runs exceed the tolerance."""
     per_run = {f"{r['task']}/{r['head']}{'-' + r['variant'] if r.get('variant') else ''}-seed{r['seed']}":
                plateau_change(r["curve"]) for r in results}
-    over = {k: v for k, v in per_run.items() if not (abs(v) <= PLATEAU_TOLERANCE)}
-    return {"tolerance": PLATEAU_TOLERANCE, "per_run": per_run, "not_plateaued": over}
+    over = {k: v for k, v in per_run.items() if math.isfinite(v) and abs(v) > PLATEAU_TOLERANCE}
+    unmeasured = sorted(k for k, v in per_run.items() if not math.isfinite(v))
+    return {"tolerance": PLATEAU_TOLERANCE, "per_run": per_run, "not_plateaued": over, "unmeasured": unmeasured}
 
 
 def ablation_table(cfg: StudyConfig, main_runs: dict, ablation_runs: dict, seeds: list[int]) -> dict:

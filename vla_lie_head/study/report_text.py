@@ -212,12 +212,15 @@ def _ablation_section(ablation: dict) -> list[str]:
 
 
 def _plateau_section(plateau: dict) -> list[str]:
-    per_run, over = plateau["per_run"], plateau["not_plateaued"]
+    per_run, over, unmeasured = plateau["per_run"], plateau["not_plateaued"], plateau.get("unmeasured", [])
+    measured = len(per_run) - len(unmeasured)
     lines = ["## Plateau, per run", "",
-             f"{len(per_run) - len(over)} of {len(per_run)} runs changed their validation energy distance by at most "
+             f"{measured - len(over)} of {measured} runs changed their validation energy distance by at most "
              f"{plateau['tolerance']:.0%} over the last quarter of training."]
     if over:
         lines.append("Not within it: " + ", ".join(f"{k} ({v:+.1%})" for k, v in sorted(over.items())) + ".")
+    if unmeasured:
+        lines.append(f"{len(unmeasured)} runs have fewer than 4 validation points (not measurable).")
     return lines + [""]
 
 
