@@ -69,3 +69,26 @@ def test_the_median_floor_is_the_per_dimension_median() -> None:
     bank = np.arange(3 * 5 * 2 * 7, dtype=np.float64).reshape(3, 5, 2, 7)
     out = median_floor(bank, 4)
     assert out.shape == (3, 4, 2, 7) and np.array_equal(out[:, 1], bank[:, 2])
+
+
+def test_the_floor_cache_keeps_each_floor_the_moment_it_exists(tmp_path):
+    """A report interrupted between floors keeps the finished ones; a report keeps only the floors it used."""
+    from vla_lie_head.study.runner import FloorCache
+
+    cache = FloorCache(tmp_path / "floors.json")
+    cache.get("a/x/1", lambda: {"energy_distance": 0.1})
+    assert FloorCache(tmp_path / "floors.json").data == {"a/x/1": {"energy_distance": 0.1}}  # on disk already
+
+    def boom():
+        raise KeyboardInterrupt
+    again = FloorCache(tmp_path / "floors.json")
+    try:
+        again.get("a/x/1", boom)                         # cached: not recomputed
+        again.get("b/y/2", boom)                         # interrupted mid-computation
+    except KeyboardInterrupt:
+        pass
+    assert FloorCache(tmp_path / "floors.json").data == {"a/x/1": {"energy_distance": 0.1}}
+    final = FloorCache(tmp_path / "floors.json")
+    final.get("c/z/3", lambda: {"energy_distance": 0.3})
+    final.save()
+    assert set(FloorCache(tmp_path / "floors.json").data) == {"c/z/3"}

@@ -136,6 +136,8 @@ def _task_section(task: str, data: dict, heads: list[str], out_dir: Path, docs_d
     lines += ["", "Secondary: the stochastic sampler (ancestral, DDIM eta = 1, K = 10), validity and look-ahead "
               "jitter of the deterministic sampler's clean estimates (raw = before projection):", ""]
     lines += _table(data, [h for h in heads if h != "l1"], SECONDARY, truth_row=True)
+    if task == "delta":
+        lines += ["", _commitment(data, heads)]
     if data.get("probe"):
         lines += ["", "**Linear probe of the conditioning** (features -> the two modes' twists, fitted on 4096 scenes, "
                   "RMS on 1024 others; `vla_lie_head/study/probe.py`):", ""]
@@ -152,6 +154,24 @@ def _task_section(task: str, data: dict, heads: list[str], out_dir: Path, docs_d
             lines.append(f"* all heads (l1 included), **{name}**: {v['verdict']}.")
     lines += ["", _img(f"metrics_{task}.png", out_dir, docs_dir), ""]
     return lines
+
+
+COMMIT_COVERAGE, COMMIT_MODE_WEIGHT = 0.9, 0.2  # issue 20: a negative control that controls
+
+
+def _commitment(data: dict, heads: list[str]) -> str:
+    """Does each trained score head commit to delta's modes (coverage >= 0.9, mode-weight error <= 0.2)?"""
+    parts = []
+    for h in heads:
+        row = data["table"].get(h, {})
+        if h == "l1" or "coverage" not in row or "mode_weight_error" not in row:
+            continue
+        cov, mwe = row["coverage"][0], row["mode_weight_error"][0]
+        ok = cov >= COMMIT_COVERAGE and mwe <= COMMIT_MODE_WEIGHT
+        parts.append(f"{h} {'commits' if ok else 'does not commit'} (coverage {_fmt(cov)}, mode-weight err. {_fmt(mwe)})")
+    return (f"**Negative control: do the score heads commit to the modes** (coverage >= {COMMIT_COVERAGE}, mode-weight "
+            f"error <= {COMMIT_MODE_WEIGHT}, means over seeds)? " + ("; ".join(parts) if parts else "no score head ran")
+            + ".")
 
 
 def _primary_section(primary: dict) -> list[str]:

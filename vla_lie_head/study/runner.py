@@ -221,12 +221,16 @@ class FloorCache:
     def get(self, key: str, compute) -> dict:
         if key not in self.data:
             self.data[key] = compute()
+            self.used[key] = self.data[key]
+            self.save(keep_unused=True)  # a floor is minutes of work: kept the moment it exists
         self.used[key] = self.data[key]
         return self.data[key]
 
-    def save(self) -> None:
+    def save(self, keep_unused: bool = False) -> None:
+        """Write the floors used by this report (``keep_unused``: and every other one still in the file)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(dict(sorted(self.used.items())), indent=1, sort_keys=True)
+        data = {**self.data, **self.used} if keep_unused else self.used
+        text = json.dumps(dict(sorted(data.items())), indent=1, sort_keys=True)
         if not self.path.is_file() or self.path.read_text() != text:
             tmp = self.path.with_suffix(".json.tmp")
             tmp.write_text(text)
