@@ -11,7 +11,8 @@ from vla_lie_head.utils.lock import PathLock
 
 from .config import EvalJobConfig
 from .env import EpisodeSpec
-from .policies import LoadedPolicy, check_gripper_convention, load_policy
+from .identity import check_resume, check_unique_ids, job_identity
+from .policies import LoadedPolicy, check_gripper_convention, load_policy, local_identity
 from .results import EpisodeWriter, is_crash, latest_by_key, record_key
 from .runner import Job, RunnerOptions, WorkerPool
 from .suites import TaskInfo, max_steps_for, select_tasks, split_suite
@@ -108,6 +109,19 @@ def _jobs_to_run(cfg: EvalJobConfig, lp: LoadedPolicy, all_specs: list, done: di
     return jobs
 
 
+def _check_before_running(cfg: EvalJobConfig, path: Path, existing: list[dict[str, Any]], options: RunnerOptions,
+                          max_steps: dict[str, int]) -> None:
+    """Refuse, before any episode runs, duplicate policy ids and records made with other settings
+    (policies served over ``ws://`` are checked when they connect)."""
+    labelled = []
+    for entry in cfg.policies:
+        ident = local_identity(entry.path, entry.name)
+        if ident is not None:
+            labelled.append((ident[0], entry.path))
+            check_resume(path, ident[0], existing, job_identity(ident[1], options), max_steps)
+    check_unique_ids(labelled)
+
+
 def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     """Run (or resume) every policy of ``cfg``; returns paths and run statistics."""
     if not cfg.policies:
@@ -126,12 +140,18 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     result: dict[str, Any] = {"episodes_file": str(path), "runs": []}
     lock = PathLock(path.with_name(f".{path.name}.lock"), "evaluation output",
                     f" or give another --out (this one writes {path})")
+    max_steps = {suite: cfg.max_steps or max_steps_for(suite) for suite in cfg.suites}
     with lock, EpisodeWriter(path) as writer:
+        _check_before_running(cfg, path, writer.existing, options, max_steps)
         done = latest_by_key(writer.existing)
         pool: WorkerPool | None = None
+        loaded: list[tuple[str, str]] = []
         try:
             for entry in cfg.policies:
                 lp: LoadedPolicy = load_policy(entry.path, cfg.device, entry.name, entry.group, entry.training_seed)
+                loaded.append((lp.policy_id, entry.path))
+                check_unique_ids(loaded)  # a served policy's id is known only now
+                check_resume(path, lp.policy_id, writer.existing, job_identity(lp.fingerprint, options), max_steps)
                 check_gripper_convention(lp.policy, cfg.gripper_convention, lp.policy_id)
                 check_tasks = getattr(lp.policy, "check_tasks", None)
                 if check_tasks is not None:  # a policy that knows only some tasks refuses the others up front

@@ -14,6 +14,7 @@ import numpy as np
 
 from vla_lie_head import policy_dir
 
+from .identity import fingerprint_directory, fingerprint_sources, fingerprint_text
 from .protocol import ACTION_DIM, OPEN_LOOP_STEPS
 
 
@@ -67,6 +68,37 @@ class LoadedPolicy:
     group: str
     training_seed: int | None
     source: str
+    fingerprint: str | None = None  # of the weights and config (libero_eval.identity); None: unknown
+
+
+def directory_policy_id(path: str | Path) -> str:
+    """The id of a policy directory's records: finetune.py writes ``<run_dir>/policy`` (id: the run's name,
+    e.g. ``lie-seed7``) and ``--export`` writes ``<run_dir>/policy-step_XXXXXXXX`` (id: ``lie-seed7-step_XXXXXXXX``,
+    so exports of two runs never share an id); any other directory is named by itself."""
+    resolved = Path(path).resolve()
+    if resolved.name == "policy":
+        return resolved.parent.name
+    if resolved.name.startswith("policy-"):
+        return f"{resolved.parent.name}-{resolved.name[len('policy-'):]}"
+    return resolved.name
+
+
+def local_identity(spec: str, name: str | None = None) -> tuple[str, str] | None:
+    """(policy id, fingerprint) of a policy that is not served remotely, without loading a model
+    (so a job can refuse duplicate ids and mismatched records before anything runs); None for ``ws://``."""
+    if spec.startswith(("ws://", "wss://")):
+        return None
+    if spec in BASELINES:
+        return name or spec, fingerprint_text("baseline", spec)
+    if spec == "scripted":
+        return name or spec, fingerprint_sources(Path(__file__).parent / "scripted", "scripted")
+    if spec.startswith("oft:"):
+        path, _, key = spec[len("oft:"):].partition("@")
+        if not Path(path).is_dir():
+            raise FileNotFoundError(f"--policy {spec}: {path} is not a directory")
+        return name or Path(path).resolve().name, fingerprint_text(fingerprint_directory(path), "unnorm_key", key)
+    check_policy_dir(Path(spec))
+    return name or directory_policy_id(spec), fingerprint_directory(spec)
 
 
 def check_policy_dir(path: Path) -> dict[str, Any]:
@@ -92,18 +124,20 @@ def load_policy(
         remote, labels = connect_remote_policy(spec)
         pid = name or labels.get("policy_id") or spec
         seed = training_seed if training_seed is not None else labels.get("training_seed")
-        return LoadedPolicy(remote, pid, group or labels.get("group") or pid, seed, spec)
+        fingerprint = labels.get("fingerprint") or fingerprint_text("remote, no fingerprint announced", spec)
+        return LoadedPolicy(remote, pid, group or labels.get("group") or pid, seed, spec, fingerprint)
+    policy_id, fingerprint = local_identity(spec, name)  # type: ignore[misc]
     if spec in BASELINES:
-        return LoadedPolicy(BASELINES[spec](), name or spec, group or name or spec, training_seed, spec)
+        return LoadedPolicy(BASELINES[spec](), policy_id, group or policy_id, training_seed, spec, fingerprint)
     if spec.startswith("oft:"):  # an OpenVLA-OFT checkpoint directory (libero_eval/oft_policy.py)
         from .oft_policy import load_oft_policy_spec
 
         policy, labels = load_oft_policy_spec(spec, device)
-        return LoadedPolicy(policy, name or labels["policy_id"], group or labels["group"], training_seed, spec)
+        return LoadedPolicy(policy, policy_id, group or labels["group"], training_seed, spec, fingerprint)
     if spec == "scripted":  # privileged-state expert (libero_eval/scripted): the harness's reference check
         from .scripted import ScriptedPolicy
 
-        return LoadedPolicy(ScriptedPolicy(), name or spec, group or name or spec, training_seed, spec)
+        return LoadedPolicy(ScriptedPolicy(), policy_id, group or policy_id, training_seed, spec, fingerprint)
     path = Path(spec)
     meta = check_policy_dir(path)
     from vla_lie_head.policy import VLAPolicy
@@ -118,7 +152,5 @@ def load_policy(
                          "is a file truncated? export it again") from None
     if training_seed is None:
         training_seed = policy_dir.training_seed(meta)
-    # finetune.py writes <run_dir>/policy/: the run directory's name (e.g. lie-seed7) is the useful id
-    resolved = path.resolve()
-    policy_id = name or (resolved.parent.name if resolved.name == "policy" else resolved.name)
-    return LoadedPolicy(policy, policy_id, group or policy_dir.head_name(meta) or policy_id, training_seed, str(path))
+    return LoadedPolicy(policy, policy_id, group or policy_dir.head_name(meta) or policy_id, training_seed, str(path),
+                        fingerprint)

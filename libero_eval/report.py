@@ -21,6 +21,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from .identity import check_consistent
 from .results import combine_records, is_crash, read_records
 from .robustness import by_suite, robustness_markdown, robustness_rows
 from .seed_stats import seed_level_comparison
@@ -35,6 +36,7 @@ def load_records(paths: Iterable[str | Path]) -> tuple[list[dict[str, Any]], dic
         if not Path(p).is_file():
             raise FileNotFoundError(f"episode file not found: {p}")
         named.append((str(p), read_records(p)))
+    check_consistent((source, rec) for source, recs in named for rec in recs)
     chosen, rep = combine_records(named)
     return list(chosen.values()), {"inputs": rep.inputs, "duplicates": rep.duplicates,
                                    "superseded_crashes": rep.superseded_crashes, "conflicts": rep.conflicts}

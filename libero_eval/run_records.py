@@ -7,21 +7,20 @@ from datetime import datetime, timezone
 from typing import Any
 
 from .env import EpisodeSpec
+from .identity import job_identity
 from .policies import LoadedPolicy
-from .protocol import PROTOCOL_VERSION
 from .suites import TaskInfo
 
 
 def episode_record(lp: LoadedPolicy, s: EpisodeSpec, task: TaskInfo, options: Any, outcome: dict[str, Any] | None,
                    error: str | None, retries: int, pid: int | None) -> dict[str, Any]:
-    """The line of ``episodes.jsonl`` for one episode: its ids, the protocol it ran under, its outcome."""
+    """The line of ``episodes.jsonl`` for one episode: its ids, what it ran with (``identity.IDENTITY_FIELDS``:
+    the policy's fingerprint, the protocol's settings, the harness version), its outcome."""
     rec: dict[str, Any] = {
         "policy_id": lp.policy_id, "group": lp.group, "training_seed": lp.training_seed,
         "policy_source": lp.source, "eval_seed": s.eval_seed, "suite": s.suite, "task_id": s.task_id,
         "task_name": task.name, "instruction": task.language, "trial": s.trial,
-        "max_steps": s.max_steps, "env_seed": s.env_seed, "protocol": PROTOCOL_VERSION,
-        "gripper_convention": options.gripper_convention,
-        "proprio_rotation": options.proprio_rotation, "policy_batching": options.policy_batching,
+        "max_steps": s.max_steps, "env_seed": s.env_seed, **job_identity(lp.fingerprint, options),
         "retries": retries, "worker_pid": pid,
         "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "success": None, "steps": None, "seconds": None, "error": error,

@@ -66,7 +66,7 @@ def labels_of(lp: LoadedPolicy) -> dict[str, Any]:
     config = getattr(lp.policy, "config", None)
     convention = getattr(lp, "gripper_convention", None) or "libero"
     return {"policy_id": lp.policy_id, "group": lp.group, "training_seed": lp.training_seed, "source": lp.source,
-            "head": getattr(config, "head_name", None), "gripper_convention": convention,
+            "fingerprint": lp.fingerprint, "head": getattr(config, "head_name", None), "gripper_convention": convention,
             "gripper_doc": GRIPPER_DOCS.get(convention, convention)}
 
 
