@@ -21,6 +21,49 @@ KEY_FIELDS = ("policy_id", "eval_seed", "suite", "task_id", "trial")
 OUTCOME_FIELDS = ("success", "steps", "actions_sha")
 
 
+_NUMBER = (int, float)
+# field -> (accepted types, whether null is allowed, what the error says is expected); checked on every read
+FIELD_TYPES: dict[str, tuple[tuple[type, ...], bool, str]] = {
+    "policy_id": ((str,), False, "a string"),
+    "eval_seed": ((int,), False, "an integer"),
+    "suite": ((str,), False, "a string"),
+    "task_id": ((int,), False, "an integer"),
+    "trial": ((int,), False, "an integer"),
+    "success": ((bool,), True, "true, false or null"),
+    "error": ((str,), True, "a string or null"),
+    "steps": ((int,), True, "an integer or null"),
+    "seconds": (_NUMBER, True, "a number or null"),
+    "group": ((str,), True, "a string or null"),
+    "training_seed": ((int,), True, "an integer or null"),
+    "max_steps": ((int,), True, "an integer or null"),
+    "retries": ((int,), True, "an integer or null"),
+    "task_name": ((str,), True, "a string or null"),
+    "actions_sha": ((str,), True, "a string or null"),
+    "state_sha": ((str,), True, "a string or null"),
+    "policy_fingerprint": ((str,), True, "a string or null"),
+}
+
+
+def record_problem(rec: dict[str, Any]) -> str | None:
+    """What is wrong with a record's fields (``None``: nothing): a missing key field, a value of the wrong
+    type (``"yes"`` is not a success; ``true`` is not an integer), or a finished episode without an outcome."""
+    for name in KEY_FIELDS:
+        if name not in rec:
+            return f"field {name!r} is missing (a record needs {list(KEY_FIELDS)})"
+    for name, (types, nullable, expected) in FIELD_TYPES.items():
+        if name not in rec:
+            continue
+        value = rec[name]
+        if value is None and nullable:
+            continue
+        wrong_bool = isinstance(value, bool) and bool not in types
+        if wrong_bool or not isinstance(value, types):
+            return f"field {name!r} is {json.dumps(value)} (expected {expected})"
+    if rec.get("error") is None and not isinstance(rec.get("success"), bool):
+        return f"field 'success' is {json.dumps(rec.get('success'))} in a record without an error (expected true or false)"
+    return None
+
+
 def record_key(rec: dict[str, Any]) -> tuple:
     try:
         return tuple(rec[k] for k in KEY_FIELDS)
@@ -43,15 +86,22 @@ def _parse_lines(path: Path, data: bytes) -> tuple[list[dict[str, Any]], int | N
             rec = _parse_one(raw)
             if rec is None:
                 raise ValueError(f"{path}:{i + 1}: not a JSON episode record; fix or remove that line")
-            records.append(rec)
+            records.append(_checked(path, i + 1, rec))
         offset += len(raw) + 1
     if not tail.strip():
         return records, None
     rec = _parse_one(tail)
     if rec is None:
         return records, offset
-    records.append(rec)
+    records.append(_checked(path, len(lines) + 1, rec))
     return records, -1
+
+
+def _checked(path: Path, line: int, rec: dict[str, Any]) -> dict[str, Any]:
+    problem = record_problem(rec)
+    if problem is not None:
+        raise ValueError(f"{path}:{line}: {problem}")
+    return rec
 
 
 def _parse_one(raw: bytes) -> dict[str, Any] | None:

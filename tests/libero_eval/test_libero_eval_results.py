@@ -81,3 +81,35 @@ def test_merge_shards_dedups_and_reports_conflicts(tmp_path):
     assert by_trial[(0, 1)]["error"] is None and by_trial[(0, 2)]["success"] is True  # first kept
     with pytest.raises(FileNotFoundError, match="missing.jsonl"):
         merge_files([tmp_path / "missing.jsonl"], out)
+
+
+@pytest.mark.parametrize("field, value, expected", [
+    ("success", "yes", "true, false or null"), ("success", "false", "true, false or null"),
+    ("success", 1, "true, false or null"), ("task_id", True, "an integer"), ("trial", 1.5, "an integer"),
+    ("policy_id", 3, "a string"), ("error", 0, "a string or null"), ("steps", "100", "an integer or null"),
+])
+def test_a_field_of_the_wrong_type_is_refused_naming_file_line_field_value(tmp_path, field, value, expected):
+    path = tmp_path / "ep.jsonl"
+    path.write_text(json.dumps(rec(0, 0)) + "\n" + json.dumps({**rec(0, 1), field: value}) + "\n")
+    with pytest.raises(ValueError) as err:
+        read_records(path)
+    assert str(err.value) == f"{path}:2: field {field!r} is {json.dumps(value)} (expected {expected})"
+
+
+def test_a_finished_record_without_an_outcome_is_refused(tmp_path):
+    path = tmp_path / "ep.jsonl"
+    path.write_text(json.dumps({**rec(0, 0), "success": None}) + "\n")
+    with pytest.raises(ValueError, match=r"ep.jsonl:1: field 'success' is null in a record without an error"):
+        read_records(path)
+
+
+def test_the_report_command_refuses_a_string_success_in_one_line(tmp_path, capsys):
+    from libero_eval.cli.report import main
+
+    path = tmp_path / "ep.jsonl"
+    lines = [rec(0, i, success=False) for i in range(19)] + [{**rec(0, 19), "success": "yes"}]
+    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    assert main([str(path), "--out", str(tmp_path / "report")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: {path}:20: field 'success' is \"yes\" (expected true, false or null)"
+    assert not (tmp_path / "report" / "summary.md").exists()
