@@ -46,6 +46,7 @@ class RunStats:
     retries: int = 0
     reset_s: float = 0.0
     step_s: float = 0.0
+    first_error: str | None = None  # the first crash's message (a run where every episode crashed shows it)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:

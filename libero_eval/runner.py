@@ -292,6 +292,7 @@ class _PoolRun:
         stats.episodes += 1
         if rec["error"] is not None:
             stats.crashes += 1
+            stats.first_error = stats.first_error or rec["error"]
         else:
             stats.successes += int(bool(rec["success"]))
             stats.policy_steps += int(rec["steps"])

@@ -25,6 +25,7 @@ from safetensors.torch import load_file, save_file
 
 from vla_lie_head.normalization import DatasetStatistics
 from vla_lie_head.utils.atomic import write_directory_atomically
+from vla_lie_head.utils.finite import check_finite_tensors
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -108,6 +109,7 @@ def read_policy_dir(directory: str | Path) -> PolicyFiles:
     meta = check_policy_dir(directory)
     stats = DatasetStatistics.load(stats_path(directory))
     state = load_file(str(weights_path(directory)))
+    check_finite_tensors(state, weights_path(directory))
     extra = sorted(k for k in state if not k.startswith(WEIGHT_PREFIXES))
     if extra:
         raise KeyError(f"{weights_path(directory)}: unexpected tensors {extra}")

@@ -115,7 +115,23 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for line in result_lines(result):
             print(line)
-    return 0
+    failed = all_crashed_lines(result)
+    for line in failed:
+        print(f"error: {line}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def all_crashed_lines(result: dict) -> list[str]:
+    """One line per policy whose every episode in this run crashed: its results say nothing, so the command
+    fails (exit 1) rather than report 0 successes as if the policy had been evaluated."""
+    lines = []
+    for run in result["runs"]:
+        if run.get("ran") and run["crashes"] == run["episodes"]:
+            first = (run.get("first_error") or "").strip().splitlines()
+            why = f" (first: {first[-1][:200]})" if first else ""
+            lines.append(f"policy {run['policy_id']}: all {run['episodes']} episodes crashed{why}; "
+                         f"records in {result['episodes_file']}")
+    return lines
 
 
 def result_lines(result: dict) -> list[str]:

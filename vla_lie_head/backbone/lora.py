@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from vla_lie_head.backbone.config import BackboneConfig
+from vla_lie_head.utils.finite import check_finite_tensors
 
 ADAPTER_CONFIG = "adapter_config.json"
 ADAPTER_WEIGHTS = "adapter_model.safetensors"
@@ -91,6 +92,7 @@ def load_lora(backbone: nn.Module, directory: str | Path) -> nn.Module:
     config = LoraConfig.from_pretrained(str(directory))
     apply_lora(backbone, config=config)
     state = load_file(str(directory / ADAPTER_WEIGHTS))
+    check_finite_tensors(state, directory / ADAPTER_WEIGHTS)
     expected = set(get_peft_model_state_dict(backbone))
     missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
     if missing or unexpected:

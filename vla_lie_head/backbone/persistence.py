@@ -21,6 +21,7 @@ from vla_lie_head.backbone.config import BackboneConfig
 from vla_lie_head.backbone.lora import has_lora, load_lora, save_lora
 from vla_lie_head.backbone.model import VLABackbone
 from vla_lie_head.backbone.registry import RANDOM_INIT
+from vla_lie_head.utils.finite import check_finite_tensors
 
 WEIGHTS_FILE = "backbone.safetensors"
 META_FILE = "backbone.json"
@@ -71,6 +72,7 @@ def load_backbone(cfg: BackboneConfig | dict, directory: str | Path, *,
         raise ValueError(f"{directory / META_FILE}: the saved architecture differs from the one {cfg.name!r} "
                          f"builds now (registry or checkpoint config.json changed)")
     state = load_file(str(directory / WEIGHTS_FILE), device=str(next(backbone.parameters()).device))
+    check_finite_tensors(state, directory / WEIGHTS_FILE)
     current = base_state_dict(backbone)
     expected = set(current) if _saves_base(cfg) else {k for k in current if k.startswith("proprio_projector.")}
     missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
