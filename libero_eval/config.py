@@ -8,6 +8,7 @@ from typing import Any
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
 from .protocol import GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
+from .results import CRASH_MODES
 from .suites import check_suite
 
 
@@ -42,6 +43,7 @@ class EvalJobConfig:
     policy_batching: str = "per_sample"  # "per_sample" (episodes bit-identical however run) or "batched"
     render_every_step: bool = False  # render cameras at every step (only needed for debugging)
     retry_crashed: bool = True  # rerun episodes recorded as crashes
+    crashes: str = "failure"  # in rates: a crash is a failure (OpenVLA-OFT's rule) or "exclude"d; counted either way
     progress: bool = True
     summary: bool = True
 
@@ -60,6 +62,8 @@ class EvalJobConfig:
             raise ValueError(f"gripper_convention {self.gripper_convention!r}: expected one of {GRIPPER_CONVENTIONS}")
         if self.proprio_rotation not in PROPRIO_ROTATIONS:
             raise ValueError(f"proprio_rotation {self.proprio_rotation!r}: expected one of {PROPRIO_ROTATIONS}")
+        if self.crashes not in CRASH_MODES:
+            raise ValueError(f"crashes {self.crashes!r}: expected one of {CRASH_MODES}")
         self.policies = [p if isinstance(p, PolicyEntry) else _entry(p, i) for i, p in enumerate(self.policies)]
         oft = [p.path for p in self.policies if p.path.startswith("oft:")]
         if oft and self.gripper_convention != "oft":  # OFT checkpoints output the gripper in [0, 1], 1 = open

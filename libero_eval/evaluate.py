@@ -137,7 +137,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
                             proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,
                             batch_wait_s=cfg.batch_wait_s, render_every_step=cfg.render_every_step,
                             policy_batching=cfg.policy_batching)
-    result: dict[str, Any] = {"episodes_file": str(path), "runs": []}
+    result: dict[str, Any] = {"episodes_file": str(path), "runs": [], "crashes": cfg.crashes}
     lock = PathLock(path.with_name(f".{path.name}.lock"), "evaluation output",
                     f" or give another --out (this one writes {path})")
     max_steps = {suite: cfg.max_steps or max_steps_for(suite) for suite in cfg.suites}
@@ -180,5 +180,5 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
         from .report import write_report
 
         stem = "summary" if shard[1] == 1 else f"summary.shard-{shard[0]}-of-{shard[1]}"
-        result["summary"] = write_report([path], out, stem=stem)
+        result["summary"] = write_report([path], out, stem=stem, crashes=cfg.crashes)
     return result

@@ -1,7 +1,8 @@
 """Success rates and comparisons from episode files: JSON, a Markdown table and a bar plot.
 
-* per policy: overall and per-task rates with Wilson intervals (crashes are counted apart and are
-  not failures);
+* per policy: overall and per-task rates with Wilson intervals; an episode that crashed counts as a
+  failure by default (OpenVLA-OFT's rule, ``crashes="failure"``) or is left out (``"exclude"``), and the
+  crash count is shown beside every rate either way;
 * per group (e.g. one head over its training seeds): mean and standard deviation over runs (a run =
   one policy x one eval seed; the paper's table), and a bootstrap CI over runs and tasks;
 * pairwise: the same episodes under two policies/groups, McNemar's exact test and a paired
@@ -22,7 +23,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from .identity import check_consistent
-from .results import combine_records, is_crash, read_records
+from .results import combine_records, crashed, is_crash, read_records, scored
 from .robustness import by_suite, robustness_markdown, robustness_rows
 from .seed_stats import seed_level_comparison
 from .stats import bootstrap_mean_ci, mcnemar_exact, mean_std, paired_bootstrap_diff, wilson_interval
@@ -52,7 +53,7 @@ def _policy_summary(recs: list[dict[str, Any]], confidence: float) -> dict[str, 
     k = sum(bool(r["success"]) for r in ok)
     out = _rate(k, len(ok), confidence)
     out.update(group=recs[0].get("group") or recs[0]["policy_id"], training_seed=recs[0].get("training_seed"),
-               suites=sorted({r["suite"] for r in recs}), crashes=len(recs) - len(ok))
+               suites=sorted({r["suite"] for r in recs}), crashes=sum(crashed(r) for r in recs))
     by_seed: dict[int, list] = defaultdict(list)
     by_task: dict[tuple, list] = defaultdict(list)
     for r in ok:
@@ -60,7 +61,8 @@ def _policy_summary(recs: list[dict[str, Any]], confidence: float) -> dict[str, 
         by_task[(r["suite"], r["task_id"])].append(r)
     out["by_eval_seed"] = {str(s): _rate(sum(bool(r["success"]) for r in v), len(v), confidence)
                            for s, v in sorted(by_seed.items())}
-    out["by_task"] = {f"{s}/{t}": {"name": v[0].get("task_name"), **_rate(sum(bool(r["success"]) for r in v), len(v), confidence)}
+    out["by_task"] = {f"{s}/{t}": {"name": v[0].get("task_name"), **_rate(sum(bool(r["success"]) for r in v), len(v), confidence),
+                                   "crashes": sum(crashed(r) for r in v)}
                       for (s, t), v in sorted(by_task.items())}
     return out
 
@@ -95,10 +97,11 @@ def _group_summary(recs: list[dict[str, Any]], n_boot: int, confidence: float, s
     for j, t in enumerate(tasks):
         col = [float(x) for x in matrix[:, j] if not np.isnan(x)]
         m, s = mean_std(col)
-        by_task[f"{t[0]}/{t[1]}"] = {"name": names.get(t), "mean": m, "std": s}
+        by_task[f"{t[0]}/{t[1]}"] = {"name": names.get(t), "mean": m, "std": s,
+                                     "crashes": sum(crashed(r) for r in recs if (r["suite"], r["task_id"]) == t)}
     return {"policies": sorted({str(r["policy_id"]) for r in recs}), "runs": run_rows, "mean": mean, "std": std,
             "bootstrap_ci": [lo, hi], "episodes": sum(len(v) for v in runs.values()),
-            "crashes": sum(is_crash(r) for r in recs), "by_task": by_task}
+            "crashes": sum(crashed(r) for r in recs), "by_task": by_task}
 
 
 def _pair_key_sets(recs: list[dict[str, Any]]) -> tuple[dict | None, dict | None]:
@@ -148,15 +151,17 @@ def compare(a_name: str, a: list[dict[str, Any]], b_name: str, b: list[dict[str,
 
 
 def summarize(records: list[dict[str, Any]], comparisons: list[tuple[str, str]] | None = None, *,
-              n_boot: int = 2000, confidence: float = 0.95, seed: int = 0) -> dict[str, Any]:
-    """Everything the report shows, as plain JSON-able values."""
+              n_boot: int = 2000, confidence: float = 0.95, seed: int = 0, crashes: str = "failure") -> dict[str, Any]:
+    """Everything the report shows, as plain JSON-able values; ``crashes``: see ``results.scored``."""
+    n_crashes = sum(is_crash(r) for r in records)
+    records = scored(records, crashes)
     by_policy: dict[str, list] = defaultdict(list)
     by_group: dict[str, list] = defaultdict(list)
     for r in records:
         by_policy[str(r["policy_id"])].append(r)
         by_group[str(r.get("group") or r["policy_id"])].append(r)
     summary: dict[str, Any] = {
-        "records": len(records), "crashes": sum(is_crash(r) for r in records), "confidence": confidence,
+        "records": len(records), "crashes": n_crashes, "crash_mode": crashes, "confidence": confidence,
         "alpha": ALPHA, "policies": {p: _policy_summary(v, confidence) for p, v in sorted(by_policy.items())},
         "groups": {g: _group_summary(v, n_boot, confidence, seed) for g, v in sorted(by_group.items())},
     }
@@ -185,8 +190,10 @@ def _pct(x: float | None) -> str:
 
 def to_markdown(summary: dict[str, Any]) -> str:
     c = int(100 * summary["confidence"])
+    rule = ("counted as failures, as OpenVLA-OFT counts them" if summary.get("crash_mode", "failure") == "failure"
+            else "excluded from rates")
     lines = ["# LIBERO evaluation report", "",
-             f"{summary['records']} episode records, {summary['crashes']} crashes (crashes are excluded from rates).", "",
+             f"{summary['records']} episode records, {summary['crashes']} crashes ({rule}).", "",
              "## Mean over runs (run = policy x eval seed)", "",
              f"| group | runs | episodes | mean ± std (%) | {c}% bootstrap CI (runs, tasks) | crashes |",
              "|---|---|---|---|---|---|"]
@@ -202,11 +209,11 @@ def to_markdown(summary: dict[str, Any]) -> str:
     tasks = sorted({t for s in summary["groups"].values() for t in s["by_task"]}, key=lambda t: (t.split("/")[0], int(t.split("/")[1])))
     if tasks:
         groups = list(summary["groups"])
-        lines += ["", "## Per task (mean over runs, %)", "", "| task | " + " | ".join(groups) + " |",
+        lines += ["", "## Per task (mean over runs, %; crashes in brackets)", "", "| task | " + " | ".join(groups) + " |",
                   "|---|" + "---|" * len(groups)]
         for t in tasks:
             name = next((s["by_task"][t]["name"] for s in summary["groups"].values() if t in s["by_task"]), None)
-            cells = [_pct(summary["groups"][g]["by_task"].get(t, {}).get("mean")) for g in groups]
+            cells = [_task_cell(summary["groups"][g]["by_task"].get(t, {})) for g in groups]
             lines.append(f"| {t} {name or ''} | " + " | ".join(cells) + " |")
     if summary["comparisons"]:
         lines += ["", "## Paired comparisons", "",
@@ -224,6 +231,10 @@ def to_markdown(summary: dict[str, Any]) -> str:
     lines += _seed_level_markdown(summary.get("seed_level") or [])
     lines += robustness_markdown(summary.get("by_suite") or {}, summary["confidence"])
     return "\n".join(lines) + "\n"
+
+
+def _task_cell(cell: dict[str, Any]) -> str:
+    return f"{_pct(cell.get('mean'))} ({cell.get('crashes', 0)})" if cell else "-"
 
 
 def _seed_level_markdown(items: list[dict[str, Any]]) -> list[str]:
@@ -281,10 +292,11 @@ def plot(summary: dict[str, Any], path: str | Path) -> str:
 
 
 def write_report(paths: Iterable[str | Path], out_dir: str | Path, stem: str = "summary",
-                 comparisons: list[tuple[str, str]] | None = None, n_boot: int = 2000) -> dict[str, str]:
+                 comparisons: list[tuple[str, str]] | None = None, n_boot: int = 2000,
+                 crashes: str = "failure") -> dict[str, str]:
     """Read episode files, write ``<stem>.json``, ``<stem>.md`` and ``<stem>.png`` into ``out_dir``."""
     records, merge = load_records(paths)
-    summary = summarize(records, comparisons, n_boot=n_boot)
+    summary = summarize(records, comparisons, n_boot=n_boot, crashes=crashes)
     summary["inputs"] = merge
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -71,8 +71,28 @@ def record_key(rec: dict[str, Any]) -> tuple:
         raise KeyError(f"episode record lacks field {err.args[0]!r} (needs {KEY_FIELDS})") from None
 
 
+CRASH_MODES = ("failure", "exclude")  # an episode that raised: OFT's failure (default), or left out of rates
+COUNTED_AS_FAILURE = "crash_counted_as_failure"  # set on a crash's scoring copy (never written to a file)
+
+
 def is_crash(rec: dict[str, Any]) -> bool:
+    """Whether the record is a crash left out of rates (a crash scored as a failure is not)."""
     return rec.get("error") is not None
+
+
+def crashed(rec: dict[str, Any]) -> bool:
+    """Whether the episode crashed, however it is scored: what every crash count shows."""
+    return is_crash(rec) or bool(rec.get(COUNTED_AS_FAILURE))
+
+
+def scored(records: Iterable[dict[str, Any]], crashes: str = "failure") -> list[dict[str, Any]]:
+    """The records as rates count them: ``failure`` (OpenVLA-OFT's rule: an episode that raises is a failed
+    trial) turns each crash into a failure marked ``COUNTED_AS_FAILURE``; ``exclude`` leaves crashes out."""
+    if crashes not in CRASH_MODES:
+        raise ValueError(f"crashes {crashes!r}: expected one of {CRASH_MODES}")
+    if crashes == "exclude":
+        return list(records)
+    return [{**r, "success": False, "error": None, COUNTED_AS_FAILURE: True} if is_crash(r) else r for r in records]
 
 
 def _parse_lines(path: Path, data: bytes) -> tuple[list[dict[str, Any]], int | None]:

@@ -12,17 +12,21 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from .results import is_crash
+from .results import crashed, is_crash
 from .stats import wilson_interval
 from .suites import PRO_PERTURBATIONS, split_suite
 
 
 def by_suite(records: list[dict[str, Any]], confidence: float = 0.95) -> dict[str, dict[str, dict[str, Any]]]:
-    """group -> suite -> {n, successes, rate, wilson, base, perturbation} (crashes left out)."""
+    """group -> suite -> {n, successes, rate, wilson, crashes, base, perturbation}; the records as scored
+    (``results.scored``: crashes as failures, or left out), every crash counted in ``crashes``."""
     cells: dict[tuple[str, str], list[bool]] = defaultdict(list)
+    crash_counts: dict[tuple[str, str], int] = defaultdict(int)
     for r in records:
+        cell = (str(r.get("group") or r["policy_id"]), r["suite"])
+        crash_counts[cell] += crashed(r)
         if not is_crash(r):
-            cells[(str(r.get("group") or r["policy_id"]), r["suite"])].append(bool(r["success"]))
+            cells[cell].append(bool(r["success"]))
     out: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
     for (group, suite), v in sorted(cells.items()):
         try:
@@ -31,8 +35,8 @@ def by_suite(records: list[dict[str, Any]], confidence: float = 0.95) -> dict[st
             base, pert = suite, None
         k, n = sum(v), len(v)
         lo, hi = wilson_interval(k, n, confidence)
-        out[group][suite] = {"n": n, "successes": k, "rate": k / n, "wilson": [lo, hi], "base": base,
-                             "perturbation": pert}
+        out[group][suite] = {"n": n, "successes": k, "rate": k / n, "wilson": [lo, hi],
+                             "crashes": crash_counts[(group, suite)], "base": base, "perturbation": pert}
     return dict(out)
 
 
@@ -58,7 +62,7 @@ def _cell(c: dict[str, Any] | None) -> str:
     lo, hi = c["wilson"]
     drop = c.get("drop")
     tail = f", {100 * drop:+.1f}" if drop is not None else ""
-    return f"{100 * c['rate']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}] (n={c['n']}{tail})"
+    return f"{100 * c['rate']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}] (n={c['n']}, crashes {c.get('crashes', 0)}{tail})"
 
 
 def robustness_markdown(table: dict[str, dict[str, dict[str, Any]]], confidence: float = 0.95) -> list[str]:
@@ -66,11 +70,13 @@ def robustness_markdown(table: dict[str, dict[str, dict[str, Any]]], confidence:
     if not table:
         return []
     c = int(round(100 * confidence))
-    lines = ["", "## By suite", "", f"| group | suite | episodes | success (%) | {c}% Wilson CI |", "|---|---|---|---|---|"]
+    lines = ["", "## By suite", "", f"| group | suite | episodes | success (%) | {c}% Wilson CI | crashes |",
+             "|---|---|---|---|---|---|"]
     for group, suites in table.items():
         for suite, s in suites.items():
             lo, hi = s["wilson"]
-            lines.append(f"| {group} | {suite} | {s['n']} | {100 * s['rate']:.2f} | [{100 * lo:.2f}, {100 * hi:.2f}] |")
+            lines.append(f"| {group} | {suite} | {s['n']} | {100 * s['rate']:.2f} | [{100 * lo:.2f}, {100 * hi:.2f}] | "
+                         f"{s.get('crashes', 0)} |")
     rows = robustness_rows(table)
     if rows:
         lines += ["", f"## LIBERO-PRO robustness (success %, {c}% Wilson CI, episodes, change from base in points)", "",

@@ -36,6 +36,8 @@ SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
     "--gripper-convention": ("gripper_convention", None, "libero (-1 open, +1 close) or oft ([0, 1], 1 = open)"),
     "--proprio-rotation": ("proprio_rotation", None, "robosuite or shortest"),
     "--batch-wait-s": ("batch_wait_s", None, "hold a policy batch this long for busy workers (slow policies)"),
+    "--crashes": ("crashes", None, "an episode that crashed: failure (default, OpenVLA-OFT's rule) or exclude (left "
+                                   "out of the rates); counted beside every rate either way"),
     "--policy-batching": ("policy_batching", None,
                           "per_sample (default): one policy call per waiting episode, episodes bit-identical with "
                           "any number of workers; batched: one call for all waiting workers (faster on a GPU, "
@@ -141,9 +143,11 @@ def result_lines(result: dict) -> list[str]:
         if not run.get("ran"):
             lines.append(f"{run['policy_id']}: nothing to run ({run['skipped']} episodes already recorded)")
             continue
-        done = run["episodes"] - run["crashes"]
+        as_failures = result.get("crashes", "failure") == "failure"
+        done = run["episodes"] if as_failures else run["episodes"] - run["crashes"]
         rate = f"{100.0 * run['successes'] / done:.1f}%" if done else "n/a"
-        lines.append(f"{run['policy_id']}: {run['successes']}/{done} successes ({rate}), {run['crashes']} crashes, "
+        rule = "counted as failures" if as_failures else "left out"
+        lines.append(f"{run['policy_id']}: {run['successes']}/{done} successes ({rate}), {run['crashes']} crashes ({rule}), "
                      f"{run['ran']} episodes run, {run['skipped']} already recorded, {run['wall_s'] / 60:.1f} min")
     summary = (result.get("summary") or {}).get("markdown")
     lines.append(f"summary: {summary}" if summary else f"episodes: {result['episodes_file']}")

@@ -17,7 +17,7 @@ from pathlib import Path
 from vla_lie_head.cli.common import one_line_errors
 
 from ..report import write_report
-from ..results import merge_files, read_records
+from ..results import CRASH_MODES, merge_files, read_records
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", nargs=2, action="append", metavar=("A", "B"),
                    help="groups or policy ids to compare (repeatable; default: every pair of groups)")
     p.add_argument("--merge-to", help="also write the merged, deduplicated episodes here")
-    p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap replicates")
+    p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap replicates (default: 2000)")
+    p.add_argument("--crashes", choices=CRASH_MODES, default="failure",
+                   help="an episode that crashed: a failure (default; OpenVLA-OFT's rule) or left out of the rates "
+                        "(exclude); the crash count is shown beside every rate either way")
     return p
 
 
@@ -56,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.merge_to:
             inputs = _merge(inputs, a.merge_to)
         compare = [tuple(c) for c in a.compare] if a.compare else None
-        files = write_report(inputs, a.out, a.stem, compare, a.bootstrap)
+        files = write_report(inputs, a.out, a.stem, compare, a.bootstrap, crashes=a.crashes)
         print(Path(files["markdown"]).read_text())
         print(json.dumps(files, indent=2))
         return 0

@@ -28,13 +28,13 @@ def test_group_mean_std_and_per_policy_wilson():
     for seed, ks in enumerate([[9, 8], [10, 8], [9, 9]]):
         recs += make_records("lie", seed, ks)
     recs.append({**recs[0], "trial": 99, "success": None, "steps": None, "error": "policy error: x"})
-    s = summarize(recs, n_boot=500)
+    s = summarize(recs, n_boot=500, crashes="exclude")
     g = s["groups"]["lie"]
     rates = [0.85, 0.90, 0.90]
     assert g["mean"] == pytest.approx(np.mean(rates)) and g["std"] == pytest.approx(np.std(rates, ddof=1))
     assert g["crashes"] == 1 and g["episodes"] == 60
     p = s["policies"]["lie-s0"]
-    assert p["n"] == 20 and p["successes"] == 17 and p["crashes"] == 1  # the crash is not a failure
+    assert p["n"] == 20 and p["successes"] == 17 and p["crashes"] == 1  # excluded: the crash is not a failure
     assert p["wilson"][0] < 0.85 < p["wilson"][1]
     assert g["by_task"]["libero_10/0"]["mean"] == pytest.approx(28 / 30)
     lo, hi = g["bootstrap_ci"]
@@ -84,3 +84,46 @@ def test_report_cli_merges_shards(tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "report.py"), str(tmp_path / "none.jsonl"),
                           "--out", str(tmp_path / "rep")], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "no such episode file" in bad.stderr
+
+
+def test_a_crash_is_a_failure_by_default_as_oft_counts_it_and_every_rate_shows_the_crashes():
+    recs = make_records("lie", 0, [9, 8])
+    recs.append({**recs[0], "trial": 99, "success": None, "steps": None, "error": "policy error: x"})
+    recs.append({**recs[0], "suite": "libero_10_swap", "trial": 0, "success": None, "error": "policy error: y"})
+    s = summarize(recs, n_boot=200)
+    p = s["policies"]["lie-s0"]
+    assert (p["n"], p["successes"], p["crashes"]) == (22, 17, 2)  # OFT: 17 of 22 trials
+    assert s["groups"]["lie"]["crashes"] == 2 and s["groups"]["lie"]["episodes"] == 22
+    assert s["policies"]["lie-s0"]["by_task"]["libero_10/0"]["crashes"] == 1
+    assert s["by_suite"]["lie"]["libero_10_swap"] == {**s["by_suite"]["lie"]["libero_10_swap"], "n": 1, "rate": 0.0,
+                                                      "crashes": 1}
+    md = to_markdown(s)
+    assert "2 crashes (counted as failures, as OpenVLA-OFT counts them)" in md
+    assert "| libero_10/0 task0 | 81.82 (1) |" in md  # 9 successes of 11 trials, 1 of them a crash
+    assert "| lie | libero_10_swap | 1 | 0.00 | " in md and md.count("crashes") >= 4
+    excluded = summarize(recs, n_boot=200, crashes="exclude")
+    assert (excluded["policies"]["lie-s0"]["n"], excluded["policies"]["lie-s0"]["crashes"]) == (20, 2)
+    assert "2 crashes (excluded from rates)" in to_markdown(excluded)
+
+
+def test_the_report_command_takes_the_crash_rule(tmp_path):
+    recs = make_records("lie", 0, [1], trials=1) + [{**make_records("lie", 0, [1], trials=1)[0], "trial": 1,
+                                                     "success": None, "error": "boom"}]
+    path = tmp_path / "ep.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    from libero_eval.cli.report import main
+
+    assert main([str(path), "--out", str(tmp_path / "a"), "--bootstrap", "50"]) == 0
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["policies"]["lie-s0"]["rate"] == 0.5
+    assert main([str(path), "--out", str(tmp_path / "b"), "--bootstrap", "50", "--crashes", "exclude"]) == 0
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["policies"]["lie-s0"]["rate"] == 1.0
+
+
+def test_the_evaluation_result_line_scores_crashes_by_the_job_rule():
+    from libero_eval.cli.evaluate import result_lines
+
+    run = {"policy_id": "p", "ran": 4, "skipped": 0, "episodes": 4, "crashes": 1, "successes": 2, "wall_s": 60.0}
+    failure = result_lines({"episodes_file": "e.jsonl", "runs": [run], "crashes": "failure"})[0]
+    assert failure.startswith("p: 2/4 successes (50.0%), 1 crashes (counted as failures)")
+    exclude = result_lines({"episodes_file": "e.jsonl", "runs": [run], "crashes": "exclude"})[0]
+    assert exclude.startswith("p: 2/3 successes (66.7%), 1 crashes (left out)")
