@@ -45,6 +45,7 @@ loader:
 
 optim:
   lr: 5.0e-4
+  weight_decay: 0.01        # OFT: AdamW(trainable_params, lr=...) takes torch's default weight_decay 0.01
   warmup_steps: 0
   num_steps_before_decay: 100000
   decay_factor: 0.1          # OFT's MultiStepLR(gamma=0.1)

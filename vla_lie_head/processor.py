@@ -78,6 +78,8 @@ def env_actions(chunk: np.ndarray, convention: str = "libero") -> np.ndarray:
 
     ``libero``: the policy already outputs LIBERO's sign. ``oft``: OFT's released checkpoints output the
     gripper in [0, 1] with 1 = open (the RLDS convention): mapped to [-1, 1] and the sign inverted.
+    Binarized with ``np.sign`` as OFT does (``normalize_gripper_action(binarize=True)``), so an output exactly
+    on the threshold (0; 0.5 under ``oft``) is sent as 0, not as -1.
     """
     if convention not in GRIPPER_CONVENTIONS:
         raise ValueError(f"gripper_convention {convention!r}: expected one of {GRIPPER_CONVENTIONS}")
@@ -87,7 +89,7 @@ def env_actions(chunk: np.ndarray, convention: str = "libero") -> np.ndarray:
     g = out[..., -1]
     if convention == "oft":
         g = -(2.0 * g - 1.0)  # [0, 1] with 1 = open -> [-1, 1] with +1 = close
-    out[..., -1] = np.where(g > 0, 1.0, -1.0)
+    out[..., -1] = np.sign(g) + 0.0  # + 0.0 turns -0.0 into 0.0 (the same action; one digest for it)
     return out
 
 

@@ -75,11 +75,15 @@ def test_gripper_postprocessing():
     chunk[:, -1] = [-0.3, 0.0, 0.7]
     chunk[:, 0] = 0.5
     out = postprocess_actions(chunk)
-    np.testing.assert_array_equal(out[:, -1], [-1.0, -1.0, 1.0])  # > 0 closes; 0 stays open
+    np.testing.assert_array_equal(out[:, -1], [-1.0, 0.0, 1.0])  # > 0 closes; exactly 0 is sent as 0 (OFT's sign)
     np.testing.assert_array_equal(out[:, 0], chunk[:, 0])  # arm untouched
     oft = np.zeros((2, 7))
     oft[:, -1] = [0.9, 0.1]  # OFT checkpoints: 1 = open
     np.testing.assert_array_equal(postprocess_actions(oft, "oft")[:, -1], [-1.0, 1.0])
+    oft[:, -1] = [0.5, 0.5]  # OFT: sign(2 * 0.5 - 1) = 0, inverted: still 0 (not -1)
+    got = postprocess_actions(oft, "oft")[:, -1]
+    np.testing.assert_array_equal(got, [0.0, 0.0])
+    assert not np.signbit(got).any()  # +0.0 (OFT inverts its 0 to -0.0: the same action for the controller)
     with pytest.raises(ValueError, match="gripper_convention"):
         postprocess_actions(chunk, "inverted")
     with pytest.raises(ValueError, match="last dimension 7"):

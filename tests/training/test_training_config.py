@@ -66,6 +66,7 @@ def test_libero_long_recipes_follow_oft(path):
     assert (b.name, b.num_images, b.lora_rank, b.lora_alpha, b.lora_dropout) == ("openvla-7b", 2, 32, 16, 0.0)
     assert (o.batch_size, o.lr, o.num_steps_before_decay, o.max_steps, o.mixed_precision) == (
         8, 5e-4, 100_000, 150_000, "bf16")
+    assert o.weight_decay == 0.01  # OFT builds AdamW(params, lr): torch's default weight decay
     assert cfg.run.save_every == 10_000 and cfg.data.augment
 
 
