@@ -32,14 +32,40 @@ PRO_PERTURBATIONS: tuple[str, ...] = ("swap", "object", "lan", "task")
 PRO_BASES: tuple[str, ...] = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 
 
+@lru_cache(maxsize=1)
+def registered_suites() -> frozenset[str]:
+    """The suite names the installed LIBERO package registers (none if it is not installed)."""
+    try:
+        prepare_process()
+        from libero.libero import benchmark
+    except ImportError:
+        return frozenset()
+    return frozenset(benchmark.get_benchmark_dict())
+
+
+def _variant_base(suite: str) -> str | None:
+    """The base suite a variant's name starts with (``libero_10_with_mug`` -> ``libero_10``)."""
+    for base in sorted(PRO_BASES, key=len, reverse=True):
+        if suite.startswith(base + "_"):
+            return base
+    return None
+
+
 def split_suite(suite: str) -> tuple[str, str | None]:
-    """``libero_10_swap`` -> (``libero_10``, ``swap``); a base suite -> (itself, None)."""
+    """``libero_10_swap`` -> (``libero_10``, ``swap``); a base suite -> (itself, None); another variant the
+    installed LIBERO-PRO registers (``libero_10_with_mug``) -> (its base, the rest of its name)."""
     if suite in SUITE_MAX_STEPS:
         return suite, None
     for base in PRO_BASES:
         for pert in PRO_PERTURBATIONS:
             if suite == f"{base}_{pert}":
                 return base, pert
+    base = _variant_base(suite)
+    if base is not None and suite in registered_suites():
+        return base, suite[len(base) + 1:]
+    if suite in registered_suites():
+        raise ValueError(f"suite {suite!r} is registered by the installed LIBERO package, but it is not a variant "
+                         f"of a suite with OpenVLA-OFT's step limit ({sorted(SUITE_MAX_STEPS)}): not supported")
     raise ValueError(
         f"unknown suite {suite!r}; expected one of {sorted(SUITE_MAX_STEPS)} or a LIBERO-PRO suite "
         f"<base>_<perturbation> with perturbation in {list(PRO_PERTURBATIONS)} (e.g. libero_10_swap)"
@@ -59,8 +85,29 @@ class TaskInfo:
 
 
 def check_suite(suite: str) -> str:
-    split_suite(suite)
+    """The suite if it can be evaluated: a known name, or a registered variant whose BDDL files are installed
+    (LIBERO-PRO's pip package registers its ``*_env``, ``*_temp``, ``*_ood`` suites but ships no files for them)."""
+    _, variant = split_suite(suite)
+    if variant is not None and variant not in PRO_PERTURBATIONS:
+        missing = _missing_bddl(suite)
+        if missing:
+            raise ValueError(f"suite {suite!r} is registered by the installed LIBERO package but not installed: its "
+                             f"BDDL files are missing (e.g. {missing})")
     return suite
+
+
+def _missing_bddl(suite: str) -> str | None:
+    """The first BDDL file of ``suite`` that is not on disk (None: all are)."""
+    from libero.libero import get_libero_path
+
+    bench = _benchmark(suite)
+    root = get_libero_path("bddl_files")
+    for i in range(bench.get_num_tasks()):
+        task = bench.get_task(i)
+        path = os.path.join(root, task.problem_folder, task.bddl_file)
+        if not os.path.isfile(path):
+            return path
+    return None
 
 
 def max_steps_for(suite: str) -> int:
@@ -73,7 +120,7 @@ def _installed_pro_suites(table: Any) -> list[str]:
     found = []
     for name in table:
         try:
-            if split_suite(name)[1] is not None:
+            if split_suite(name)[1] in PRO_PERTURBATIONS:
                 found.append(name)
         except ValueError:
             continue

@@ -68,3 +68,23 @@ def test_cli_refuses_a_missing_pro_suite_with_exit_2(tmp_path):
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 2
     assert "libero_90_lan" in r.stderr and "its LIBERO-PRO suites" in r.stderr and "libero_10_swap" in r.stderr
+
+
+@pytest.mark.parametrize("suite", ["libero_10_env", "libero_goal_temp", "libero_10_with_alphabet_soup"])
+def test_a_registered_suite_without_its_files_is_not_installed_rather_than_unknown(suite):
+    with pytest.raises(ValueError, match=rf"suite '{suite}' is registered by the installed LIBERO package but not "
+                                         r"installed: its BDDL files are missing \(e.g. .*\.bddl\)"):
+        EvalJobConfig(suite=suite)
+
+
+def test_a_registered_variant_with_its_files_is_accepted_with_its_base_step_limit():
+    cfg = EvalJobConfig(suite="libero_10_with_mug", tasks=[0], trials_per_task=1)
+    assert split_suite("libero_10_with_mug") == ("libero_10", "with_mug") and max_steps_for("libero_10_with_mug") == 520
+    tasks = select_tasks(cfg.suites[0], cfg.tasks)
+    assert len(tasks) == 1 and Path(tasks[0].bddl_file).is_file() and tasks[0].num_init_states >= 1
+
+
+def test_a_registered_suite_that_is_no_variant_says_why_it_is_refused():
+    with pytest.raises(ValueError, match=r"'libero_study_table' is registered .* not a variant of a suite with "
+                                         r"OpenVLA-OFT's step limit"):
+        EvalJobConfig(suite="libero_study_table")
