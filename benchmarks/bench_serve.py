@@ -288,11 +288,13 @@ def bench_head(head: str, a: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         policy.save_pretrained(Path(tmp) / "policy")
         server = ServerProcess(str(Path(tmp) / "policy"), "--max-batch", str(a.max_batch),
-                               "--max-wait-ms", str(a.max_wait_ms), "--torch-threads", str(torch.get_num_threads()))
+                               "--max-wait-ms", str(a.max_wait_ms), "--torch-threads", str(torch.get_num_threads()),
+                               "--batching", a.batching)
         # the same server with the ``zero`` policy (no model) and its own clients: what one round of requests
         # from every client costs on this machine when the model costs nothing (transport, codec, batcher and
         # the clients' own CPU on the same cores), so the headline ratio can be read against its ceiling
-        floor_server = ServerProcess("zero", "--max-batch", str(a.max_batch), "--max-wait-ms", str(a.max_wait_ms))
+        floor_server = ServerProcess("zero", "--max-batch", str(a.max_batch), "--max-wait-ms", str(a.max_wait_ms),
+                                     "--batching", a.batching)
         load_before = os.getloadavg()
         procs = min(a.client_processes, max(a.clients))
         workers = ClientWorkers(server.url, procs, a.image_size)
@@ -385,6 +387,9 @@ def main() -> None:
     p.add_argument("--image-size", type=int, default=256, help="camera side the clients send (LIBERO: 256)")
     p.add_argument("--max-batch", type=int, default=16)
     p.add_argument("--max-wait-ms", type=float, default=10.0, help="the server's default")
+    p.add_argument("--batching", choices=["batched", "per_sample"], default="batched",
+                   help="the server's --batching (default batched, as the committed run; per_sample: one model call "
+                        "per observation, bit-identical chunks: what that costs)")
     p.add_argument("--client-processes", type=int, default=4, help="worker processes the clients are spread over")
     p.add_argument("--out", type=Path, help="also write the JSON here (e.g. results/bench/serve.json)")
     p.add_argument("--worker", metavar="URL", help=argparse.SUPPRESS)  # internal: run as a client process
@@ -403,7 +408,7 @@ def main() -> None:
     out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes, "autogroup": _autogroup(),
            "torch_threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
-           "max_wait_ms": a.max_wait_ms, "repeats": a.repeats, "warmup_rounds": a.warmup_rounds, "targets": {
+           "max_wait_ms": a.max_wait_ms, "batching": a.batching, "repeats": a.repeats, "warmup_rounds": a.warmup_rounds, "targets": {
                "server_vs_in_process_batch": ">= 0.8", "overhead_beyond_model_ms": "< 5"},
            "in_process_malloc_kept": malloc_kept, "load_average_1min_at_start": os.getloadavg()[0],
            "heads": {h: bench_head(h, a) for h in a.heads}}

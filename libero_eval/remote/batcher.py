@@ -15,7 +15,10 @@ moment the model frees, a request is never delayed more than ``max_wait_s`` beyo
 model forces anyway, and those clients rejoin: one batch of 16.
 
 Each item keeps its own noise seed, so a batched chunk equals the unbatched one as far as the
-policy's per-sample generators make it so. The model runs in one worker thread; the event loop keeps
+policy's per-sample generators make it so: not bit for bit, since the kernels' reduction order depends on
+the batch (measured on the tiny CPU policy: 63 of 64 chunks computed in batches of 16 differ from the same
+request alone, by up to 2.5e-7). ``batching="per_sample"`` (the default, as the harness's) makes one model
+call per item of a gathered batch: every chunk is then bit-identical to the same request sent alone. The model runs in one worker thread; the event loop keeps
 reading, decoding and checking the next requests meanwhile (that work is done once per request in
 ``schema.parse_request``; the images are copied only once, into the batch array, in the model
 thread). A request whose client went away before its batch started is dropped from the queue. If a
@@ -38,6 +41,7 @@ from ..protocol import validate_chunk
 from .schema import Item
 
 log = logging.getLogger(__name__)
+SERVER_BATCHING = ("per_sample", "batched")  # as the harness's policy_batching
 
 
 @dataclass
@@ -65,10 +69,13 @@ class Batcher:
     """``submit`` from connection handlers, ``run`` as one task; ``open_connections`` counts the clients
     that could still send (the server's open connections)."""
 
-    def __init__(self, policy: Any, max_batch: int, max_wait_s: float, open_connections: Callable[[], int]):
+    def __init__(self, policy: Any, max_batch: int, max_wait_s: float, open_connections: Callable[[], int],
+                 batching: str = "per_sample"):
         if max_batch < 1 or max_wait_s < 0:
             raise ValueError(f"batcher: need max_batch >= 1 and max_wait >= 0, got {max_batch}, {max_wait_s}")
-        self.policy, self.max_batch, self.max_wait_s = policy, max_batch, max_wait_s
+        if batching not in SERVER_BATCHING:
+            raise ValueError(f"batching {batching!r}: expected one of {SERVER_BATCHING}")
+        self.policy, self.max_batch, self.max_wait_s, self.batching = policy, max_batch, max_wait_s, batching
         self.open_connections = open_connections
         self.queue: deque[tuple[Pending, int]] = deque()
         self.stats: Counter = Counter()
@@ -203,7 +210,10 @@ class Batcher:
 
     # ------------------------------------------------------------------ the model thread
     def _compute(self, items: list[Item]) -> list[np.ndarray | Exception]:
-        """In the model thread: one call for the whole batch; one call per item if the batch fails."""
+        """In the model thread: one call for the whole batch (one per item if the batch fails), or one
+        call per item (``per_sample``)."""
+        if self.batching == "per_sample" and len(items) > 1:
+            return [self._compute([item])[0] for item in items]
         try:
             return list(self._call(items))
         except Exception as err:

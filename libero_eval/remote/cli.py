@@ -22,6 +22,7 @@ from typing import Any
 from ..policies import LoadedPolicy, load_policy
 from ..protocol import OPEN_LOOP_STEPS
 from .client import TOKEN_ENV
+from .batcher import SERVER_BATCHING
 from .server import PolicyServer, ServerConfig
 
 log = logging.getLogger("vla-serve")
@@ -42,6 +43,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    "process may use minus one, at least 1: one is left to the event loop that reads requests)")
     p.add_argument("--max-batch", type=int, default=16, help="most observations in one model call")
     p.add_argument("--max-wait-ms", type=float, default=10.0, help="longest a request waits for others to join")
+    p.add_argument("--batching", choices=SERVER_BATCHING, default="per_sample",
+                   help="per_sample (default): one model call per observation, chunks bit-identical to a request "
+                        "sent alone, as the harness's per_sample; batched: one call for the gathered observations "
+                        "(faster on a GPU; chunks differ by float rounding, ~1e-7)")
     p.add_argument("--max-message-mb", type=float, default=32.0, help="larger frames are refused (close code 1009)")
     p.add_argument("--token-file", help=f"require this file's token (default: ${TOKEN_ENV} if set, else no token)")
     p.add_argument("--seed", type=int, default=0, help="for noise seeds the server draws when a request has none")
@@ -149,7 +154,7 @@ def _main(a: argparse.Namespace, stop: _Stop) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
     try:
-        config = ServerConfig(host=a.host, port=a.port, max_batch=a.max_batch, max_wait_ms=a.max_wait_ms,
+        config = ServerConfig(host=a.host, port=a.port, max_batch=a.max_batch, max_wait_ms=a.max_wait_ms, batching=a.batching,
                               max_message_bytes=int(a.max_message_mb * 2**20), token=_token(a), seed=a.seed)
         if sys.platform.startswith("linux") and keep_freed_memory():
             log.info("malloc: freed memory is kept for reuse (mmap threshold 32 MiB, trim threshold 512 MiB)")

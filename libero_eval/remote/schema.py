@@ -32,8 +32,8 @@ OBSERVATION_DOC = {
     STATE_KEY: "float32/float64 (8,) finite: eef position (3, m) + eef axis-angle (3, rad; robosuite's "
                "quat2axisangle of robot0_eef_quat, angle in [0, 2 pi]) + gripper qpos (2)",
     PROMPT_KEY: "str, the task instruction (LIBERO's task.language)",
-    SEED_KEY: f"optional int in [0, 2**63): the sampler's noise seed (same seed and inputs -> same chunk); "
-              "drawn by the server when absent and echoed in the reply",
+    SEED_KEY: "optional int in [0, 2**63): the sampler's noise seed (same seed and inputs -> same chunk, as "
+              "'determinism' states); drawn by the server when absent and echoed in the reply",
     ORIENTATION_KEY: "optional 'upright' (default) or 'libero_raw' (frames as LIBERO renders them; the server "
                      "turns them upright)",
 }
@@ -60,6 +60,17 @@ class Item:
         return (2, *self.image.shape)
 
 
+def determinism(batching: str) -> str:
+    """What 'same seed and inputs -> same chunk' means under the server's batching."""
+    if batching == "per_sample":
+        return ("per_sample: one model call per observation, so the same seed and inputs give a bit-identical "
+                "chunk whatever other requests arrive at the same time")
+    return ("batched: observations that arrive together share one model call; the same seed and inputs give the "
+            "same chunk up to float rounding that depends on the batch (measured on a tiny CPU policy: up to "
+            "2.5e-7; larger models and GPU kernels may differ more), so episodes may not reproduce bit for bit; "
+            "serve with --batching per_sample for bit-identical chunks")
+
+
 def metadata(labels: dict[str, Any], chunk_size: int, limits: dict[str, Any], token_required: bool) -> dict[str, Any]:
     """Sent on connect (openpi's protocol): who the policy is and how to talk to it."""
     return {
@@ -79,6 +90,7 @@ def metadata(labels: dict[str, Any], chunk_size: int, limits: dict[str, Any], to
                   "server_timing": "{infer_ms, queue_ms, batch_size}"},
         "errors": "a text frame 'error: ...' answers a refused request; the connection stays open",
         "limits": limits,
+        "determinism": determinism(limits.get("batching", "per_sample")),
         "auth": "header 'Authorization: Api-Key <token>' (openpi_client's api_key)" if token_required else "none",
     }
 

@@ -25,7 +25,7 @@ import numpy as np
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
-from .batcher import Batcher, Pending
+from .batcher import SERVER_BATCHING, Batcher, Pending
 from .codec import DecodeError, packb, unpackb
 from .schema import ACTIONS_KEY, SEED_KEY, RequestError, metadata, parse_request
 
@@ -42,12 +42,15 @@ class ServerConfig:
     token: str | None = None  # required as 'Authorization: Api-Key <token>' when set
     seed: int = 0  # noise seeds the server draws for requests that bring none
     drain_timeout_s: float = 60.0
+    batching: str = "per_sample"  # one model call per observation (bit-identical chunks) or "batched" (faster)
 
     def __post_init__(self) -> None:
         if self.max_batch < 1:
             raise ValueError(f"max_batch: expected >= 1, got {self.max_batch}")
         if self.max_wait_ms < 0:
             raise ValueError(f"max_wait_ms: expected >= 0, got {self.max_wait_ms}")
+        if self.batching not in SERVER_BATCHING:
+            raise ValueError(f"batching {self.batching!r}: expected one of {SERVER_BATCHING}")
         if self.max_message_bytes < 1024:
             raise ValueError(f"max_message_bytes: expected >= 1024, got {self.max_message_bytes}")
 
@@ -58,7 +61,7 @@ class PolicyServer:
     def __init__(self, policy: Any, labels: dict[str, Any], config: ServerConfig, chunk_size: int = 8):
         self.policy, self.config = policy, config
         limits = {"max_message_bytes": config.max_message_bytes, "max_batch": config.max_batch,
-                  "max_wait_ms": config.max_wait_ms}
+                  "max_wait_ms": config.max_wait_ms, "batching": config.batching}
         self.metadata = metadata(labels, chunk_size, limits, config.token is not None)
         self._busy: dict[ServerConnection, bool] = {}  # open connections: True from a message to its reply
         self._rng = np.random.default_rng(config.seed)
@@ -95,7 +98,7 @@ class PolicyServer:
         if self._stop_requested:  # a stop that came before the loop existed
             self._stop.set()
         self.batcher = Batcher(self.policy, self.config.max_batch, self.config.max_wait_ms / 1000.0,
-                               open_connections=lambda: len(self._busy))
+                               open_connections=lambda: len(self._busy), batching=self.config.batching)
         async with serve(self._handle, self.config.host, self.config.port, compression=None,
                          max_size=self.config.max_message_bytes, process_request=self._check_request) as server:
             self.port = server.sockets[0].getsockname()[1]

@@ -53,7 +53,7 @@ def test_requests_queued_while_the_model_runs_wait_for_the_clients_it_just_answe
     policy = GatedPolicy()
 
     async def main() -> None:
-        batcher = Batcher(policy, max_batch=4, max_wait_s=0.5, open_connections=lambda: 4)
+        batcher = Batcher(policy, max_batch=4, max_wait_s=0.5, open_connections=lambda: 4, batching="batched")
         runner = asyncio.create_task(batcher.run())
         policy.gate.clear()
         first = [batcher.submit([item(s)], owner=o) for s, o in ((1, "a1"), (2, "a2"))]
@@ -79,7 +79,7 @@ def test_a_batch_goes_at_once_when_every_connection_is_waiting():
     policy = GatedPolicy()
 
     async def main() -> None:
-        batcher = Batcher(policy, max_batch=16, max_wait_s=60.0, open_connections=lambda: 3)
+        batcher = Batcher(policy, max_batch=16, max_wait_s=60.0, open_connections=lambda: 3, batching="batched")
         runner = asyncio.create_task(batcher.run())
         pending = [batcher.submit([item(s)], owner=s) for s in range(3)]
         await asyncio.wait_for(asyncio.gather(*(p.future for p in pending)), 30)
@@ -97,7 +97,7 @@ def test_an_idle_connection_costs_at_most_max_wait_and_a_leaver_frees_its_slot()
     connections = {"n": 2}  # "x" and an idle one
 
     async def main() -> None:
-        batcher = Batcher(policy, max_batch=16, max_wait_s=0.05, open_connections=lambda: connections["n"])
+        batcher = Batcher(policy, max_batch=16, max_wait_s=0.05, open_connections=lambda: connections["n"], batching="batched")
         runner = asyncio.create_task(batcher.run())
         one = batcher.submit([item(1)], owner="x")
         await asyncio.wait_for(one.future, 30)
@@ -120,7 +120,7 @@ def test_close_answers_what_is_queued_without_waiting_for_more():
     policy = GatedPolicy()
 
     async def main() -> None:
-        batcher = Batcher(policy, max_batch=2, max_wait_s=60.0, open_connections=lambda: 10)
+        batcher = Batcher(policy, max_batch=2, max_wait_s=60.0, open_connections=lambda: 10, batching="batched")
         runner = asyncio.create_task(batcher.run())
         pending = [batcher.submit([item(s), item(s + 100)], owner=s) for s in range(3)]  # 6 items, batches of 2
         batcher.close()
@@ -139,7 +139,7 @@ def test_the_wait_for_the_clients_just_answered_counts_from_when_their_chunks_we
     wait = 0.3
 
     async def main() -> None:
-        batcher = Batcher(policy, max_batch=4, max_wait_s=wait, open_connections=lambda: 4)
+        batcher = Batcher(policy, max_batch=4, max_wait_s=wait, open_connections=lambda: 4, batching="batched")
         runner = asyncio.create_task(batcher.run())
         policy.gate.clear()
         first = batcher.submit([item(1)], owner="a")
