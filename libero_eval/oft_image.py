@@ -9,11 +9,18 @@ What OFT runs (``experiments/robot/openvla_utils.py``, ``prepare_images_for_vla`
    ``convert_image_dtype`` back to uint8 (x * 255.5, truncated);
 3. the HF processor's ``resize-naive`` resize to 224 is the identity on a 224 image.
 
-Here step 1's JPEG round trip uses Pillow with the same libjpeg settings (quality 95, 4:2:0, default DCT and
-fancy upsampling; TF's ``jpeg_mem.h`` defaults); the resize re-implements TensorFlow's ``scale_and_translate``
-kernel (``scale_and_translate_op.cc``: spans centred at ``(x + 0.5) / scale``, Lanczos-3 of
-``sampling_kernels.h`` widened by ``1 / scale`` when downsampling, weights normalized per output, rows
-first then columns). Step 2 re-implements ``crop_and_resize_op.cc``'s bilinear sampling. How close this
+Here step 1's JPEG round trip encodes with Pillow (quality 95, 4:2:0, as ``tf.image.encode_jpeg``'s defaults)
+and decodes with libjpeg-turbo through ``simplejpeg`` with ``fastdct=True, fastupsample=False``: TF's
+``decode_jpeg`` defaults to ``dct_method=""``, which is libjpeg's ``JDCT_IFAST`` ("INTEGER_FAST"), with fancy
+upsampling. Pillow decodes with ``JDCT_ISLOW`` ("INTEGER_ACCURATE") and cannot be told otherwise: on real
+libero_10 frames that moved 61-69% of the model-input pixels, mostly by one level (up to 9-10). The fast
+decode after Pillow's encode reproduced TF's round trip bit for bit on 8 real frames in a measurement with
+TF (issue 22); TF is not installable on this project's machines, so that was not re-run here: the tests pin
+the decode to committed frames (``tests/libero_eval/frames``) and to its difference from Pillow's.
+
+The resize re-implements TensorFlow's ``scale_and_translate`` kernel (``scale_and_translate_op.cc``: spans
+centred at ``(x + 0.5) / scale``, Lanczos-3 of ``sampling_kernels.h`` widened by ``1 / scale`` when
+downsampling, weights normalized per output, rows first then columns). Step 2 re-implements ``crop_and_resize_op.cc``'s bilinear sampling. How close this
 is, is measured in ``tests/libero_eval/test_oft_image.py`` and stated in the README.
 """
 
@@ -33,12 +40,18 @@ _PI = np.float32(3.14159265359)  # sampling_kernels.h's constant
 
 
 def jpeg_round_trip(image: np.ndarray, quality: int = JPEG_QUALITY) -> np.ndarray:
-    """Encode as JPEG and decode again (Pillow/libjpeg), as OFT's resize does before resampling."""
+    """Encode as JPEG (Pillow) and decode as TF does (libjpeg's fast integer IDCT, fancy upsampling), as
+    OFT's resize does before resampling."""
     from PIL import Image
 
+    try:
+        import simplejpeg
+    except ImportError:
+        raise ImportError("libero_eval.oft_image: OFT's JPEG round trip decodes like TensorFlow (INTEGER_FAST), "
+                          "which needs simplejpeg: pip install simplejpeg (in the 'libero' extra)") from None
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="JPEG", quality=quality, subsampling=2)
-    return np.asarray(Image.open(io.BytesIO(buf.getvalue())).convert("RGB"))
+    return simplejpeg.decode_jpeg(buf.getvalue(), colorspace="RGB", fastdct=True, fastupsample=False)
 
 
 def _lanczos3(x: np.ndarray) -> np.ndarray:

@@ -113,6 +113,7 @@ def test_proprio_normalization_is_bounds_q99_and_round_trips():
 
 
 def test_the_oft_processor_is_oft_s_pipeline():
+    pytest.importorskip("simplejpeg")  # OFT's JPEG decode (the libero extra)
     rng = np.random.default_rng(3)
     images = rng.integers(0, 256, (1, 2, 256, 256, 3), dtype=np.uint8)
     proc = OFTProcessor()

@@ -8,6 +8,7 @@ References follow ``scale_and_translate_op.cc`` (spans, antialiased Lanczos-3 of
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -88,6 +89,7 @@ def test_center_crop_matches_a_float64_reference():
 
 
 def test_full_pipeline_shapes_and_jpeg_is_lossy_but_close():
+    pytest.importorskip("simplejpeg")
     img = _frame()
     j = jpeg_round_trip(img)
     assert j.shape == img.shape and 0 < np.abs(j.astype(int) - img).mean() < 8  # noisy frame
@@ -103,3 +105,35 @@ def test_bad_images_are_clear_errors():
         oft_preprocess(np.zeros((256, 256, 3), np.float32))
     with pytest.raises(ValueError, match="H, W, 3"):
         oft_preprocess(np.zeros((256, 256), np.uint8))
+
+
+FRAMES = Path(__file__).parent / "frames"
+
+
+def _png(name: str) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(FRAMES / name).convert("RGB"))
+
+
+@pytest.mark.parametrize("camera", ["agentview", "wrist"])
+def test_the_jpeg_round_trip_decodes_like_tensorflow_not_like_pillow(camera):
+    """On real libero_10 frames (upright, after the 10 wait steps of task 0, trial 0): the round trip equals the
+    committed fast-IDCT decode (written with simplejpeg 1.9.0, fastdct=True, fastupsample=False, after Pillow's
+    q95 4:2:0 encode; the combination that matched TF bit for bit in issue 22's measurement; TF itself cannot be
+    installed here), and it is not Pillow's accurate decode, which moves most model-input pixels a level."""
+    pytest.importorskip("simplejpeg")
+    import io
+
+    from PIL import Image
+
+    frame = _png(f"libero_10_task0_{camera}.png")
+    got = jpeg_round_trip(frame)
+    np.testing.assert_array_equal(got, _png(f"libero_10_task0_{camera}.fast_round_trip.png"))
+    buf = io.BytesIO()
+    Image.fromarray(frame).save(buf, format="JPEG", quality=95, subsampling=2)
+    accurate = np.asarray(Image.open(io.BytesIO(buf.getvalue())).convert("RGB"))
+    model_input = tf_center_crop_resize(resize_for_policy(frame))
+    accurate_input = tf_center_crop_resize(np.clip(np.round(tf_lanczos3_resize(accurate, 224)), 0, 255).astype(np.uint8))
+    diff = np.abs(model_input.astype(int) - accurate_input)
+    assert 0.5 < (diff > 0).mean() < 0.8 and 1 <= diff.max() <= 16  # measured: 61-69%, max 9-10

@@ -142,6 +142,7 @@ def _reference_chunk(path, obs):
 
 
 def test_oft_layout_loads_and_matches_the_reference_forward(oft_dir):
+    pytest.importorskip("simplejpeg")  # OFT's JPEG decode (the libero extra)
     policy = load_oft_policy(oft_dir)  # strict: raises on any missing/unexpected tensor
     chunk = policy.predict_action_chunk(_obs())
     ref = _reference_chunk(oft_dir, _obs())
@@ -217,6 +218,7 @@ def test_oft_policy_needs_the_oft_gripper_convention(capsys):
 
 
 def test_bf16_runs_head_and_projector_in_the_llms_dtype_as_oft(oft_dir):
+    pytest.importorskip("simplejpeg")  # OFT's JPEG decode (the libero extra)
     policy = load_oft_policy(oft_dir, dtype="bfloat16")
     assert policy.backbone.lm_dtype == torch.bfloat16
     assert policy.head.model.fc1.weight.dtype == torch.bfloat16                 # OFT: action_head.to(bfloat16)
@@ -242,6 +244,7 @@ def test_a_policy_exports_into_ofts_own_module_structure(tmp_path):
 
 
 def test_batching_episodes_changes_nothing(oft_dir):
+    pytest.importorskip("simplejpeg")  # OFT's JPEG decode (the libero extra)
     """OFT predicts one episode at a time; the harness batches workers (right padding, masked pad keys)."""
     policy = load_oft_policy(oft_dir)
     a, b = _obs(1), _obs(2)

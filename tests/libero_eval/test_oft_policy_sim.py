@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_cli_runs_an_oft_checkpoint_episode(tmp_path):
+    pytest.importorskip("simplejpeg")  # OFT's JPEG decode (the libero extra)
     ckpt = write_tiny_oft_checkpoint(tmp_path / "openvla-7b-oft-tiny")
     out = tmp_path / "run"
     cmd = [sys.executable, str(ROOT / "scripts" / "eval_libero.py"), "--policy", f"oft:{ckpt}",
