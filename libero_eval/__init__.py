@@ -1,16 +1,24 @@
 """LIBERO evaluation: OpenVLA-OFT's protocol, a parallel/sharded/resumable runner, and reports.
 
 Import-light on purpose: the simulator is imported only inside the functions that need it, after
-:func:`libero_eval.headless.prepare_process` has chosen a headless OpenGL backend.
+:func:`libero_eval.headless.prepare_process` has chosen a headless OpenGL backend; and the names below are
+imported on first use, so that ``vla-eval --help`` does not wait for torch.
 """
 
-from .config import EvalJobConfig, PolicyEntry, load_job_config
-from .evaluate import evaluate, parse_shard
-from .policies import BASELINES, load_policy
-from .results import EpisodeWriter, merge_files, read_records
-from .suites import SUITE_MAX_STEPS
+from __future__ import annotations
 
-__all__ = [
-    "BASELINES", "EpisodeWriter", "EvalJobConfig", "PolicyEntry", "SUITE_MAX_STEPS", "evaluate",
-    "load_job_config", "load_policy", "merge_files", "parse_shard", "read_records",
-]
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "EvalJobConfig": "config", "PolicyEntry": "config", "load_job_config": "config",
+    "evaluate": "evaluate", "parse_shard": "evaluate", "BASELINES": "policies", "load_policy": "policies",
+    "EpisodeWriter": "results", "merge_files": "results", "read_records": "results", "SUITE_MAX_STEPS": "suites",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'libero_eval' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)

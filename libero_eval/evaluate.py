@@ -173,6 +173,11 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
                 stats = pool.run(lp, jobs, on_record, progress=cfg.progress)
                 result["runs"].append({"policy_id": lp.policy_id, "ran": len(jobs), "skipped": skipped, **stats.to_dict()})
                 del lp
+        except KeyboardInterrupt:  # Ctrl-C: the finished episodes are on disk; stop the workers now, not after theirs
+            if pool is not None:
+                pool.terminate()
+                pool = None
+            raise
         finally:
             if pool is not None:
                 pool.close()

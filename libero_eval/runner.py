@@ -120,6 +120,11 @@ class WorkerPool:
             w.proc.join(timeout=15)
             w.kill()
 
+    def terminate(self) -> None:
+        """Kill every worker at once (an interrupted job: their unfinished episodes are not recorded)."""
+        for w in self.workers:
+            w.kill()
+
     def __enter__(self) -> "WorkerPool":
         return self
 

@@ -26,7 +26,9 @@ class _Abort(Exception):
 def worker_main(conn: Any, resolution: int) -> None:
     """Entry point of a spawned worker; returns on ``stop`` or when the pipe closes."""
     import os
+    import signal
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle (one line, not N tracebacks)
     prepare_process()
     env: TaskEnv | None = None
     conn.send(("ready", os.getpid()))

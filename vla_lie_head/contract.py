@@ -22,6 +22,10 @@ PROPRIO_LAYOUT: tuple[tuple[str, int], ...] = (("eef_pos", 3), ("eef_axis_angle"
 PROPRIO_DIM = sum(n for _, n in PROPRIO_LAYOUT)
 # Cameras in model order: third-person, then wrist.
 CAMERA_NAMES = ("agentview", "wrist")
+# How a chunk's gripper is read (libero: -1 open, +1 close; oft: [0, 1] with 1 = open) and how the proprio's
+# rotation is formed (robosuite's quat2axisangle, or the shortest axis-angle); vla_lie_head.processor applies them.
+GRIPPER_CONVENTIONS = ("libero", "oft")
+PROPRIO_ROTATIONS = ("robosuite", "shortest")
 
 
 class ShapeMismatch(ValueError):

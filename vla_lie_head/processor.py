@@ -25,14 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vla_lie_head.contract import ACTION_DIM, DEFAULT_SHAPES
+from vla_lie_head.contract import ACTION_DIM, DEFAULT_SHAPES, GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
 from vla_lie_head.data.transforms import AugmentConfig, augment_images, center_crop_resize, flip_upright
 from vla_lie_head.geometry.quaternion import quaternion_to_axis_angle, xyzw_to_wxyz
 from vla_lie_head.normalization import DimensionStatistics, normalize_bounds_q99
 
 CAMERA_KEYS = ("agentview_image", "robot0_eye_in_hand_image")  # the simulator's [third-person, wrist]
-PROPRIO_ROTATIONS = ("robosuite", "shortest")
-GRIPPER_CONVENTIONS = ("libero", "oft")
 
 
 # ---------------------------------------------------------------------------------- environment side

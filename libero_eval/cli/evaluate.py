@@ -8,6 +8,10 @@ set with ``--set key=value`` (the value parsed as YAML, checked against the fiel
   vla-eval --policy random --suite libero_10 --seeds 0 1 --trials-per-task 1 --max-steps 20 \\
       --workers 2 --out runs/eval_smoke
   vla-eval --config configs/eval_libero_long.yaml --shard 0/4 --set worker_timeout_s=1800
+
+LeRobot's names work too, as aliases of the same overrides: --policy.path, --policy.device, --env.task,
+--env.task_ids, --eval.n_episodes (episodes per task and eval seed here), --eval.batch_size (simulator
+workers), --output_dir, --seed.
 """
 
 from __future__ import annotations
@@ -19,14 +23,13 @@ import sys
 
 from vla_lie_head.cli.common import add_set_option, error_text
 
-from ..config import EvalJobConfig, load_job_config
 
 # shorthand flag -> (field of EvalJobConfig, nargs, help); their text is an override of that field
 SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
     "--suite": ("suite", "+", "suite(s): libero_10 ..., or LIBERO-PRO <base>_{swap,object,lan,task}"),
     "--seeds": ("seeds", "+", "eval seeds"),
     "--trials-per-task": ("trials_per_task", None, "episodes per task and seed"),
-    "--tasks": ("tasks", "+", "task ids or names (default: all)"),
+    "--tasks": ("tasks", "+", "task ids or names (none: every task)"),
     "--workers": ("workers", None, "simulator worker processes"),
     "--shard": ("shard", None, "i/n: run the i-th of n contiguous parts of the episode list, or 'auto'"),
     "--max-steps": ("max_steps", None, "override the suite's step limit (smoke runs)"),
@@ -45,19 +48,49 @@ SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
 }
 
 
+# LeRobot's lerobot-eval names -> the shorthand flag they stand for (same field, same grammar)
+LEROBOT_ALIASES: dict[str, str] = {
+    "--policy.path": "--policy", "--policy.device": "--device", "--env.task": "--suite", "--env.task_ids": "--tasks",
+    "--eval.n_episodes": "--trials-per-task", "--eval.batch_size": "--workers", "--output_dir": "--out",
+    "--seed": "--seeds",
+}
+
+
+def _defaults() -> dict[str, object]:
+    """The job's field defaults, for --help (libero_eval.config imports no torch)."""
+    import dataclasses
+
+    from ..config import EvalJobConfig
+
+    out: dict[str, object] = {}
+    for f in dataclasses.fields(EvalJobConfig):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            out[f.name] = f.default_factory()  # type: ignore[misc]
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vla-eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    defaults = _defaults()
     p.add_argument("--config", help="YAML job file (keys of libero_eval.config.EvalJobConfig)")
-    p.add_argument("--policy", action="append",
+    p.add_argument("--policy", "--policy.path", action="append",
                    help="policy directory, oft:<OFT checkpoint dir>[@unnorm_key] (with --gripper-convention oft), "
                         "baseline (random, zero), scripted (privileged-state expert) or policy server "
                         "ws://host:port; repeatable")
     p.add_argument("--name", help="policy id for the records (single --policy only)")
     p.add_argument("--group", help="group label for the report (single --policy only; default: head name)")
     p.add_argument("--training-seed", type=int, help="training seed label (single --policy only)")
+    aliases: dict[str, list[str]] = {}
+    for alias, flag in LEROBOT_ALIASES.items():
+        aliases.setdefault(flag, []).append(alias)
     for flag, (field, nargs, text) in SHORTHANDS.items():
-        p.add_argument(flag, dest=field, nargs=nargs, help=f"{text} (= --set {field}=...)")
+        default = defaults.get(field)
+        shown = "none" if default in (None, []) else (" ".join(map(str, default)) if isinstance(default, list) else default)
+        names = [flag] + [a for a in aliases.get(flag, []) if a != "--policy.path"]
+        p.add_argument(*names, dest=field, nargs=nargs, help=f"{text} (= --set {field}=...; default: {shown})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (= --set progress=false)")
     add_set_option(p, "--set worker_timeout_s=1800 --set render_every_step=true")
     p.add_argument("--print-config", action="store_true", help="print the resolved job and exit")
@@ -91,7 +124,9 @@ def job_overrides(a: argparse.Namespace) -> list[str]:
     return out + list(a.overrides)
 
 
-def build_config(a: argparse.Namespace) -> EvalJobConfig:
+def build_config(a: argparse.Namespace):
+    from ..config import load_job_config
+
     return load_job_config(a.config, job_overrides(a))
 
 
@@ -101,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     from ..evaluate import evaluate
 
+    cfg = None
     try:
         cfg = build_config(a)
         if a.print_config:
@@ -112,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError, FileNotFoundError, FileExistsError, TypeError) as err:
         print(f"error: {error_text(err)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        where = f"kept in {interrupted_where(cfg)}" if cfg is not None else "untouched"
+        print(f"\ninterrupted: the finished episodes are {where}; the same command resumes", file=sys.stderr)
+        return 130
     if a.json:
         print(json.dumps(result, indent=2, default=str))
     else:
@@ -121,6 +161,15 @@ def main(argv: list[str] | None = None) -> int:
     for line in failed:
         print(f"error: {line}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def interrupted_where(cfg) -> str:
+    """The episode file an interrupted job was writing."""
+    from pathlib import Path
+
+    from ..evaluate import episodes_path, parse_shard
+
+    return str(episodes_path(Path(cfg.out), parse_shard(cfg.shard)))
 
 
 def all_crashed_lines(result: dict) -> list[str]:

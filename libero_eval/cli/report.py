@@ -16,7 +16,6 @@ from pathlib import Path
 
 from vla_lie_head.cli.common import one_line_errors
 
-from ..report import write_report
 from ..results import CRASH_MODES, merge_files, read_records
 
 
@@ -25,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("episodes", nargs="+", help="episode files (jsonl); several are merged (shards)")
     p.add_argument("--out", required=True, help="directory for summary.{json,md,png}")
-    p.add_argument("--stem", default="summary")
+    p.add_argument("--stem", default="summary", help="file names <stem>.{json,md,png} (default: summary)")
     p.add_argument("--compare", nargs=2, action="append", metavar=("A", "B"),
                    help="groups or policy ids to compare (repeatable; default: every pair of groups)")
     p.add_argument("--merge-to", help="also write the merged, deduplicated episodes here")
@@ -59,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.merge_to:
             inputs = _merge(inputs, a.merge_to)
         compare = [tuple(c) for c in a.compare] if a.compare else None
+        from ..report import write_report  # numpy, scipy's statistics, matplotlib: not for --help
+
         files = write_report(inputs, a.out, a.stem, compare, a.bootstrap, crashes=a.crashes)
         print(Path(files["markdown"]).read_text())
         print(json.dumps(files, indent=2))

@@ -38,10 +38,10 @@ from typing import Any, Callable, Hashable
 import numpy as np
 
 from ..protocol import validate_chunk
+from . import SERVER_BATCHING
 from .schema import Item
 
 log = logging.getLogger(__name__)
-SERVER_BATCHING = ("per_sample", "batched")  # as the harness's policy_batching
 
 
 @dataclass

@@ -19,11 +19,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..policies import LoadedPolicy, load_policy
-from ..protocol import OPEN_LOOP_STEPS
-from .client import TOKEN_ENV
-from .batcher import SERVER_BATCHING
-from .server import PolicyServer, ServerConfig
+from typing import TYPE_CHECKING
+
+from . import SERVER_BATCHING, TOKEN_ENV
+
+if TYPE_CHECKING:  # imported when used: --help needs none of them (they bring torch and websockets)
+    from ..policies import LoadedPolicy
+    from .server import PolicyServer
+
+# policies the wire protocol cannot serve: what they need is not in an observation
+NOT_SERVABLE = {"scripted": "it reads the simulator's privileged state (object poses), which an openpi observation "
+                            "does not carry; evaluate it in-process: vla-eval --policy scripted"}
 
 log = logging.getLogger("vla-serve")
 
@@ -38,18 +44,21 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("policy", help="policy directory or baseline (random, zero), as eval_libero.py --policy")
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default loopback; 0.0.0.0 for all)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (0: any free port, printed on start)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="torch device of the policy (default: cpu)")
     p.add_argument("--torch-threads", type=int, help="the model's intra-op CPU threads (default: the CPUs this "
                    "process may use minus one, at least 1: one is left to the event loop that reads requests)")
-    p.add_argument("--max-batch", type=int, default=16, help="most observations in one model call")
-    p.add_argument("--max-wait-ms", type=float, default=10.0, help="longest a request waits for others to join")
+    p.add_argument("--max-batch", type=int, default=16, help="most observations gathered at once (default: 16)")
+    p.add_argument("--max-wait-ms", type=float, default=10.0,
+                   help="longest a request waits for others to join (default: 10)")
     p.add_argument("--batching", choices=SERVER_BATCHING, default="per_sample",
                    help="per_sample (default): one model call per observation, chunks bit-identical to a request "
                         "sent alone, as the harness's per_sample; batched: one call for the gathered observations "
                         "(faster on a GPU; chunks differ by float rounding, ~1e-7)")
-    p.add_argument("--max-message-mb", type=float, default=32.0, help="larger frames are refused (close code 1009)")
+    p.add_argument("--max-message-mb", type=float, default=32.0,
+                   help="larger frames are refused (close code 1009; default: 32)")
     p.add_argument("--token-file", help=f"require this file's token (default: ${TOKEN_ENV} if set, else no token)")
-    p.add_argument("--seed", type=int, default=0, help="for noise seeds the server draws when a request has none")
+    p.add_argument("--seed", type=int, default=0,
+                   help="for noise seeds the server draws when a request has none (default: 0)")
     p.add_argument("--name", help="policy id announced in the metadata (default: as the harness names it)")
     p.add_argument("--group")
     p.add_argument("--training-seed", type=int)
@@ -66,7 +75,7 @@ def _token(a: argparse.Namespace) -> str | None:
     return os.environ.get(TOKEN_ENV) or None
 
 
-def labels_of(lp: LoadedPolicy) -> dict[str, Any]:
+def labels_of(lp: "LoadedPolicy") -> dict[str, Any]:
     """What the metadata says about the policy (and what remote harness records are labelled with)."""
     config = getattr(lp.policy, "config", None)
     convention = getattr(lp, "gripper_convention", None) or "libero"
@@ -75,7 +84,10 @@ def labels_of(lp: LoadedPolicy) -> dict[str, Any]:
             "gripper_doc": GRIPPER_DOCS.get(convention, convention)}
 
 
-def build_server(lp: LoadedPolicy, config: ServerConfig) -> PolicyServer:
+def build_server(lp: "LoadedPolicy", config: Any) -> "PolicyServer":
+    from ..protocol import OPEN_LOOP_STEPS
+    from .server import PolicyServer
+
     config_obj = getattr(lp.policy, "config", None)
     chunk = int(getattr(config_obj, "chunk_size", OPEN_LOOP_STEPS))
     return PolicyServer(lp.policy, labels_of(lp), config, chunk_size=chunk)
@@ -131,7 +143,7 @@ def keep_freed_memory() -> bool:
     return bool(mallopt(m_mmap_threshold, 32 * 2**20)) and bool(mallopt(m_trim_threshold, 512 * 2**20))
 
 
-async def _run(server: PolicyServer) -> None:
+async def _run(server: "PolicyServer") -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):  # the loop's handlers wake its selector from any thread
         loop.add_signal_handler(sig, server.request_stop)
@@ -153,6 +165,12 @@ def _main(a: argparse.Namespace, stop: _Stop) -> int:
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)
+    if a.policy in NOT_SERVABLE:
+        print(f"error: vla-serve {a.policy}: not servable: {NOT_SERVABLE[a.policy]}", file=sys.stderr)
+        return 2
+    from ..policies import load_policy
+    from .server import ServerConfig
+
     try:
         config = ServerConfig(host=a.host, port=a.port, max_batch=a.max_batch, max_wait_ms=a.max_wait_ms, batching=a.batching,
                               max_message_bytes=int(a.max_message_mb * 2**20), token=_token(a), seed=a.seed)
@@ -173,7 +191,12 @@ def _main(a: argparse.Namespace, stop: _Stop) -> int:
     if stop.requested:  # stopped while the policy was loading: nothing was received, nothing to finish
         log.info("stopped before serving")
         return 0
-    asyncio.run(_run(server))
+    try:
+        asyncio.run(_run(server))
+    except OSError as err:  # the port is taken (EADDRINUSE), the host is not this machine's, ...
+        print(f"error: cannot listen on {config.host}:{config.port}: {err.strerror or err} (another server on this "
+              "port? --port 0 picks a free one)", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 from websockets.sync.client import ClientConnection, connect
 
+from . import TOKEN_ENV
 from .codec import DecodeError, packb, unpackb
 from .schema import ACTIONS_KEY, IMAGE_KEY, PROMPT_KEY, SEED_KEY, STATE_KEY, WRIST_KEY
 
@@ -104,7 +105,6 @@ class RemotePolicy:
         return actions
 
 
-TOKEN_ENV = "VLA_POLICY_TOKEN"
 
 
 def connect_remote_policy(url: str) -> tuple[RemotePolicy, dict]:

@@ -25,7 +25,8 @@ import numpy as np
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
-from .batcher import SERVER_BATCHING, Batcher, Pending
+from . import SERVER_BATCHING
+from .batcher import Batcher, Pending
 from .codec import DecodeError, packb, unpackb
 from .schema import ACTIONS_KEY, SEED_KEY, RequestError, metadata, parse_request
 

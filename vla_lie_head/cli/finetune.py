@@ -13,6 +13,9 @@ Examples:
   accelerate launch --config_file configs/accelerate/ddp.yaml scripts/finetune.py \\
       --config configs/libero_long_lie.yaml                         # OFT's LIBERO-Long recipe on 8 GPUs
 
+LeRobot's names work too, as aliases: --steps N (optim.max_steps), --output_dir DIR (the run directory),
+--batch_size N (optim.batch_size), --save_freq N (run.save_every), --optimizer.lr X (optim.lr), --seed N.
+
 Overrides: any config field as key.sub=value (value parsed as YAML, checked against the field's type),
 with --set or positionally, e.g. `optim.lr=1e-4 run.save_every=500 data.data_dir=/data/libero_10`.
 Sections: policy (backbone, head), data, loader, optim, run, seed, heads.<name> (per-head tweaks applied
@@ -28,8 +31,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from vla_lie_head.heads.registry import HEADS
-from vla_lie_head.training.checkpoint import CheckpointError
 from vla_lie_head.utils.config import flag_override
 
 from .common import add_set_option, error_text, is_first_process
@@ -37,20 +38,35 @@ from .front_end import launch
 from .launch import end_launch_quietly
 
 DEFAULT_HEAD = "lie"  # the bare run's head (configs/default.yaml names no head)
-EXPECTED_ERRORS = (FileExistsError, FileNotFoundError, KeyError, ValueError, CheckpointError)
+# the registry's names (vla_lie_head.heads.registry.HEADS; a test keeps them equal): importing the registry
+# brings torch, and --help should not wait for it
+HEAD_NAMES = ("euclidean", "l1", "lie", "rot6d", "rotmat9", "so3xr3")
+# LeRobot's lerobot-train flags -> the config field they set (same override grammar as --set)
+LEROBOT_ALIASES = {"--steps": "optim.max_steps", "--batch_size": "optim.batch_size", "--save_freq": "run.save_every",
+                   "--optimizer.lr": "optim.lr"}
+
+
+def expected_errors() -> tuple[type[BaseException], ...]:
+    """Configuration and input problems (one line, exit 2); imported late, as the training code brings torch."""
+    from vla_lie_head.training.checkpoint import CheckpointError
+
+    return (FileExistsError, FileNotFoundError, KeyError, ValueError, CheckpointError)
 
 
 def build_parser() -> argparse.ArgumentParser:
     doc = __doc__ or ""
     p = argparse.ArgumentParser(prog="vla-finetune", description=doc.split("\n")[0], epilog=doc.split("\n", 2)[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--head", choices=sorted(HEADS), default=None,
+    p.add_argument("--head", choices=HEAD_NAMES, default=None,
                    help=f"action head (default: the config file's policy.head.name; {DEFAULT_HEAD} with "
                         "configs/default.yaml)")
     p.add_argument("--config", default=None, help="YAML config (default: configs/default.yaml)")
-    p.add_argument("--seed", default=None, help="training seed: shorthand for --set seed=N")
-    p.add_argument("--run-dir", default=None,
+    p.add_argument("--seed", default=None, help="training seed: shorthand for --set seed=N (default: the config's)")
+    p.add_argument("--run-dir", "--output_dir", dest="run_dir", default=None,
                    help="run directory (default: <run.output_dir>/<run.run_name or head-seedN>)")
+    for flag, field in LEROBOT_ALIASES.items():
+        p.add_argument(flag, dest=f"alias:{field}", default=None, metavar="VALUE",
+                       help=f"LeRobot's name for --set {field}=VALUE")
     p.add_argument("--resume", nargs="?", const="latest", default=None, metavar="PATH",
                    help="continue a run: alone, from the latest checkpoint of the run directory; with PATH, "
                         "from that checkpoint directory (or that run directory's latest)")
@@ -75,6 +91,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def overrides_of(args: argparse.Namespace) -> list[str]:
     """The shorthand flags as the overrides they stand for, then ``--set`` and positional ones (later wins)."""
     out = flag_override("seed", args.seed)
+    for field in LEROBOT_ALIASES.values():
+        out += flag_override(field, getattr(args, f"alias:{field}", None))
     if args.run_dir is not None:
         run_dir = Path(args.run_dir)
         out += flag_override("run.output_dir", str(run_dir.parent)) + flag_override("run.run_name", run_dir.name)
@@ -122,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         return _run(args, argv)
-    except EXPECTED_ERRORS as err:
+    except expected_errors() as err:
         if is_first_process():
             print(f"finetune: error: {error_text(err)}", file=sys.stderr)
         end_launch_quietly(2)

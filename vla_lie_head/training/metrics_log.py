@@ -7,12 +7,14 @@ was interrupted after it) are dropped first, so the file reads as one uninterrup
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 from pathlib import Path
 from typing import Any
 
 METRICS_FILE = "metrics.jsonl"
+log = logging.getLogger(__name__)
 
 
 def _clean(v: Any) -> Any:
@@ -79,9 +81,8 @@ class MetricsLogger:
                     from torch.utils.tensorboard import SummaryWriter
 
                     self._tb = SummaryWriter(str(Path(run_dir) / "tensorboard"))
-                except ImportError:  # tensorboard not installed: JSON lines only, and say so
-                    print(f"[finetune] run.tensorboard is true but the tensorboard package is not installed: "
-                          f"metrics go to {self.path} only (pip install tensorboard, or set run.tensorboard=false)")
+                except ImportError:  # not installed: JSON lines only (run.tensorboard means "when installed")
+                    log.debug("tensorboard is not installed: metrics go to %s only", self.path)
                     self._tb = None
 
     def log(self, step: int, split: str, values: dict[str, Any]) -> None:
