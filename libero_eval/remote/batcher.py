@@ -211,7 +211,8 @@ class Batcher:
     # ------------------------------------------------------------------ the model thread
     def _compute(self, items: list[Item]) -> list[np.ndarray | Exception]:
         """In the model thread: one call for the whole batch (one per item if the batch fails), or one
-        call per item (``per_sample``)."""
+        call per item (``per_sample``; the ``batches`` counter then counts model calls)."""
+        log.debug("batch of %d started", len(items))
         if self.batching == "per_sample" and len(items) > 1:
             return [self._compute([item])[0] for item in items]
         try:
@@ -231,7 +232,6 @@ class Batcher:
             return out
 
     def _call(self, items: list[Item]) -> np.ndarray:
-        log.debug("batch of %d started", len(items))
         images = np.empty((len(items), *items[0].group_key), dtype=np.uint8)
         for j, it in enumerate(items):  # the only copy of the request's pixels (flips happen here too)
             images[j, 0], images[j, 1] = it.image, it.wrist

@@ -194,7 +194,7 @@ def test_sixteen_clients_lose_no_request_and_share_batches():
                 for r in range(n_requests)}
     replies: dict[tuple[int, int], dict] = {}
     errors: list[BaseException] = []
-    with serve_in_thread(policy, max_batch=16, max_wait_ms=120_000) as srv:
+    with serve_in_thread(policy, max_batch=16, max_wait_ms=120_000, batching="batched") as srv:
         clients = [Client(srv.url) for _ in range(n_clients)]
         start = threading.Barrier(n_clients)
 
