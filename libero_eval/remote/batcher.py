@@ -16,9 +16,10 @@ model forces anyway, and those clients rejoin: one batch of 16.
 
 Each item keeps its own noise seed, so a batched chunk equals the unbatched one as far as the
 policy's per-sample generators make it so: not bit for bit, since the kernels' reduction order depends on
-the batch (measured on the tiny CPU policy: 63 of 64 chunks computed in batches of 16 differ from the same
-request alone, by up to 2.5e-7). ``batching="per_sample"`` (the default, as the harness's) makes one model
-call per item of a gathered batch: every chunk is then bit-identical to the same request sent alone. The model runs in one worker thread; the event loop keeps
+the batch (measured on the tiny CPU policies: 64 of 64 chunks computed in batches of 16 differ from the
+same request alone, by up to 1.3e-6 for l1 and 2.4e-7 for lie). ``batching="per_sample"`` (the default,
+as the harness's) makes one model call per item of a gathered batch: every chunk is then bit-identical to
+the same request sent alone (0 of 64 differ). The model runs in one worker thread; the event loop keeps
 reading, decoding and checking the next requests meanwhile (that work is done once per request in
 ``schema.parse_request``; the images are copied only once, into the batch array, in the model
 thread). A request whose client went away before its batch started is dropped from the queue. If a

@@ -66,8 +66,8 @@ def determinism(batching: str) -> str:
         return ("per_sample: one model call per observation, so the same seed and inputs give a bit-identical "
                 "chunk whatever other requests arrive at the same time")
     return ("batched: observations that arrive together share one model call; the same seed and inputs give the "
-            "same chunk up to float rounding that depends on the batch (measured on a tiny CPU policy: up to "
-            "2.5e-7; larger models and GPU kernels may differ more), so episodes may not reproduce bit for bit; "
+            "same chunk up to float rounding that depends on the batch (measured on tiny CPU policies: up to "
+            "1.3e-6; larger models and GPU kernels may differ more), so episodes may not reproduce bit for bit; "
             "serve with --batching per_sample for bit-identical chunks")
 
 
