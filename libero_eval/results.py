@@ -243,6 +243,9 @@ def merge_files(inputs: list[str | Path], output: str | Path) -> MergeReport:
         if not Path(p).is_file():
             raise FileNotFoundError(f"merge: episode file not found: {p}")
         named.append((str(p), read_records(p)))
+    from .identity import check_consistent  # shards of one job agree; two experiments under one id do not
+
+    check_consistent((source, rec) for source, recs in named for rec in recs)
     chosen, report = combine_records(named)
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -120,3 +120,15 @@ def test_a_report_refuses_one_policy_id_with_two_identities():
         check_consistent([("a.jsonl", rec), ("b.jsonl", {**rec, "policy_fingerprint": "sha256:b"})])
     with pytest.raises(ValueError, match=r"disagree on max_steps \(520 in a.jsonl, 20 in b.jsonl\)"):
         check_consistent([("a.jsonl", rec), ("b.jsonl", {**rec, "max_steps": 20})])
+
+
+def test_merging_shards_of_two_experiments_under_one_id_is_refused(tmp_path):
+    from libero_eval.results import merge_files
+
+    base = {"policy_id": "p", "eval_seed": 0, "suite": "libero_10", "task_id": 0, "success": True, "steps": 3,
+            "error": None, "policy_fingerprint": "sha256:a", "max_steps": 520}
+    (tmp_path / "s0.jsonl").write_text(json.dumps({**base, "trial": 0}) + "\n")
+    (tmp_path / "s1.jsonl").write_text(json.dumps({**base, "trial": 1, "policy_fingerprint": "sha256:b"}) + "\n")
+    with pytest.raises(ValueError, match=r"policy id 'p': records disagree on policy_fingerprint"):
+        merge_files([tmp_path / "s0.jsonl", tmp_path / "s1.jsonl"], tmp_path / "all.jsonl")
+    assert not (tmp_path / "all.jsonl").exists()
