@@ -3,7 +3,7 @@
 Examples:
   python scripts/run_experiment.py                 # the geometry study: tasks delta/keypose/chunk x 6 heads x
                                                    # 5 training seeds, scored against the true distribution
-  python scripts/run_experiment.py --quick         # the same in about 3 minutes (what CI runs)
+  python scripts/run_experiment.py --quick         # the same at toy size, ~1 min on 2 cores (what CI runs)
   python scripts/run_experiment.py --config configs/experiment_vla.yaml
                                                    # the tiny VLA backbone on the synthetic demo dataset
   python scripts/run_experiment.py --config configs/experiment_libero_long.yaml --dry-run
@@ -23,8 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     doc = __doc__ or ""
     p = argparse.ArgumentParser(prog="vla-experiment", description=doc.split("\n")[0],
                                 epilog=doc.split("\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", default="configs/experiment_cpu.yaml", help="experiment YAML")
-    p.add_argument("--quick", action="store_true", help="short trainings, 2 seeds: a 3-minute check")
+    p.add_argument("--config", default="configs/experiment_cpu.yaml",
+                   help="experiment YAML (default: configs/experiment_cpu.yaml)")
+    p.add_argument("--quick", action="store_true", help="short trainings, 2 seeds: a check of about a minute")
     p.add_argument("--dry-run", action="store_true", help="print the jobs and outputs, check inputs, run nothing")
     add_set_option(p, "--set study.seeds=[0,1] or --set libero.checkpoint_path=/models/openvla-7b")
     return p
