@@ -408,7 +408,8 @@ def main() -> None:
     out = {"bench": "serve", "client": client_name, "client_processes": a.client_processes, "autogroup": _autogroup(),
            "torch_threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
            "cpu_count": os.cpu_count(), "image_size": a.image_size, "max_batch": a.max_batch,
-           "max_wait_ms": a.max_wait_ms, "batching": a.batching, "repeats": a.repeats, "warmup_rounds": a.warmup_rounds, "targets": {
+           "max_wait_ms": a.max_wait_ms, "batching": a.batching, "repeats": a.repeats,
+           "warmup_rounds": a.warmup_rounds, "targets": {
                "server_vs_in_process_batch": ">= 0.8", "overhead_beyond_model_ms": "< 5"},
            "in_process_malloc_kept": malloc_kept, "load_average_1min_at_start": os.getloadavg()[0],
            "heads": {h: bench_head(h, a) for h in a.heads}}

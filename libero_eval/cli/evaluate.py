@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
         aliases.setdefault(flag, []).append(alias)
     for flag, (field, nargs, text) in SHORTHANDS.items():
         default = defaults.get(field)
-        shown = "none" if default in (None, []) else (" ".join(map(str, default)) if isinstance(default, list) else default)
+        shown = " ".join(map(str, default)) if isinstance(default, list) else default
+        shown = "none" if default in (None, []) else shown
         names = [flag] + [a for a in aliases.get(flag, []) if a != "--policy.path"]
         p.add_argument(*names, dest=field, nargs=nargs, help=f"{text} (= --set {field}=...; default: {shown})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (= --set progress=false)")
@@ -196,7 +197,8 @@ def result_lines(result: dict) -> list[str]:
         done = run["episodes"] if as_failures else run["episodes"] - run["crashes"]
         rate = f"{100.0 * run['successes'] / done:.1f}%" if done else "n/a"
         rule = "counted as failures" if as_failures else "left out"
-        lines.append(f"{run['policy_id']}: {run['successes']}/{done} successes ({rate}), {run['crashes']} crashes ({rule}), "
+        lines.append(f"{run['policy_id']}: {run['successes']}/{done} successes ({rate}), "
+                     f"{run['crashes']} crashes ({rule}), "
                      f"{run['ran']} episodes run, {run['skipped']} already recorded, {run['wall_s'] / 60:.1f} min")
     summary = (result.get("summary") or {}).get("markdown")
     lines.append(f"summary: {summary}" if summary else f"episodes: {result['episodes_file']}")
