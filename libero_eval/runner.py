@@ -120,6 +120,11 @@ class WorkerPool:
             w.proc.join(timeout=15)
             w.kill()
 
+    def terminate(self) -> None:
+        """Kill every worker at once (an interrupted job: their unfinished episodes are not recorded)."""
+        for w in self.workers:
+            w.kill()
+
     def __enter__(self) -> "WorkerPool":
         return self
 
@@ -292,6 +297,7 @@ class _PoolRun:
         stats.episodes += 1
         if rec["error"] is not None:
             stats.crashes += 1
+            stats.first_error = stats.first_error or rec["error"]
         else:
             stats.successes += int(bool(rec["success"]))
             stats.policy_steps += int(rec["steps"])

@@ -25,14 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vla_lie_head.contract import ACTION_DIM, DEFAULT_SHAPES
+from vla_lie_head.contract import ACTION_DIM, DEFAULT_SHAPES, GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
 from vla_lie_head.data.transforms import AugmentConfig, augment_images, center_crop_resize, flip_upright
 from vla_lie_head.geometry.quaternion import quaternion_to_axis_angle, xyzw_to_wxyz
 from vla_lie_head.normalization import DimensionStatistics, normalize_bounds_q99
 
 CAMERA_KEYS = ("agentview_image", "robot0_eye_in_hand_image")  # the simulator's [third-person, wrist]
-PROPRIO_ROTATIONS = ("robosuite", "shortest")
-GRIPPER_CONVENTIONS = ("libero", "oft")
 
 
 # ---------------------------------------------------------------------------------- environment side
@@ -78,6 +76,8 @@ def env_actions(chunk: np.ndarray, convention: str = "libero") -> np.ndarray:
 
     ``libero``: the policy already outputs LIBERO's sign. ``oft``: OFT's released checkpoints output the
     gripper in [0, 1] with 1 = open (the RLDS convention): mapped to [-1, 1] and the sign inverted.
+    Binarized with ``np.sign`` as OFT does (``normalize_gripper_action(binarize=True)``), so an output exactly
+    on the threshold (0; 0.5 under ``oft``) is sent as 0, not as -1.
     """
     if convention not in GRIPPER_CONVENTIONS:
         raise ValueError(f"gripper_convention {convention!r}: expected one of {GRIPPER_CONVENTIONS}")
@@ -87,7 +87,7 @@ def env_actions(chunk: np.ndarray, convention: str = "libero") -> np.ndarray:
     g = out[..., -1]
     if convention == "oft":
         g = -(2.0 * g - 1.0)  # [0, 1] with 1 = open -> [-1, 1] with +1 = close
-    out[..., -1] = np.where(g > 0, 1.0, -1.0)
+    out[..., -1] = np.sign(g) + 0.0  # + 0.0 turns -0.0 into 0.0 (the same action; one digest for it)
     return out
 
 
