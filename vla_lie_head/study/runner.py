@@ -30,6 +30,9 @@ from .task_delta import DeltaTask
 from .train import TrainConfig, train_run
 
 
+RUNNER_ONLY = ("ensemble_seeds",)  # TrainConfig fields that say how runs are scheduled, not what a run is
+
+
 @dataclass
 class StudyJob:
     task: str
@@ -73,7 +76,8 @@ def make_jobs(cfg: StudyConfig, quick: bool) -> tuple[list[StudyJob], list[str]]
     missing = [h for h in cfg.heads if h not in HEADS]
     keys = {}
     for task in cfg.tasks:
-        blob = json.dumps({"train": to_dict(train), "eval": to_dict(ev), "task": to_dict(getattr(cfg.task_configs, task)),
+        run_train = {k: v for k, v in to_dict(train).items() if k not in RUNNER_ONLY}
+        blob = json.dumps({"train": run_train, "eval": to_dict(ev), "task": to_dict(getattr(cfg.task_configs, task)),
                            "heads": head_settings(cfg, task)}, sort_keys=True)
         keys[task] = hashlib.sha1(blob.encode()).hexdigest()[:16]
     # seed-major order: a study stopped part-way has the same seeds for every task and head
@@ -123,12 +127,19 @@ def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print
     os.environ["OMP_NUM_THREADS"] = "1"  # the workers inherit it
     try:
         with ProcessPoolExecutor(max_workers=cfg.parallel_jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_job, cfg_dict, j, quick, cfg.runs_dir): j for j in todo}
-            for i, fut in enumerate(as_completed(futures), 1):
-                res = fut.result()
-                extra = f" ({res['seconds']:.0f} s)" if "seconds" in res else ""
-                progress(f"  [{i}/{len(todo)}] {res['name']}: {res['status']}{extra}")
-                results.append(res)
+            if effective_configs(cfg, quick)[0].ensemble_seeds:  # one task x head's seeds per worker call
+                from .ensemble_runner import group_jobs, run_ensemble_job
+                futures = [pool.submit(run_ensemble_job, cfg_dict, g, quick, cfg.runs_dir) for g in group_jobs(todo)]
+            else:
+                futures = [pool.submit(_run_job, cfg_dict, j, quick, cfg.runs_dir) for j in todo]
+            i = 0
+            for fut in as_completed(futures):
+                out = fut.result()
+                for res in (out if isinstance(out, list) else [out]):
+                    i += 1
+                    extra = f" ({res['seconds']:.0f} s)" if "seconds" in res else ""
+                    progress(f"  [{i}/{len(todo)}] {res['name']}: {res['status']}{extra}")
+                    results.append(res)
     finally:
         if env_threads is None:
             os.environ.pop("OMP_NUM_THREADS", None)

@@ -120,11 +120,19 @@ class ChunkTask(StudyTask):
         return poses_to_actions(dR, dp, self.rot_scale, self.grip)
 
     def sample_truth(self, scenes: Scenes, m: int, rng: np.random.Generator) -> np.ndarray:
+        return self.truth_from_draws(scenes, self.truth_draws(scenes, m, rng))
+
+    def truth_draws(self, scenes: Scenes, m: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """The random part of :meth:`sample_truth` (mode, speed profile), in its order: split off so the
+        deterministic part can run once on several generators' draws (the study's seed ensembles)."""
         k = categorical(rng, scenes.params["weights"], m)
-        screws = np.take_along_axis(scenes.params["screws"], k[..., None], 1)
         lo, hi = np.log(self.cfg.gamma_range)
-        gamma = np.exp(rng.uniform(lo, hi, k.shape))
-        return self._chunks(screws, scenes.params["p"], gamma)
+        return {"k": k, "gamma": np.exp(rng.uniform(lo, hi, k.shape))}
+
+    def truth_from_draws(self, scenes: Scenes, draws: dict[str, np.ndarray]) -> np.ndarray:
+        """True chunks ``(N, m, H, 7)`` from :meth:`truth_draws` (row by row: scenes may be concatenated)."""
+        screws = np.take_along_axis(scenes.params["screws"], draws["k"][..., None], 1)
+        return self._chunks(screws, scenes.params["p"], draws["gamma"])
 
     def mode_centers(self, scenes: Scenes) -> ModeCenters:
         g = np.exp(np.linspace(*np.log(self.cfg.gamma_range), self.cfg.centers_per_mode))

@@ -90,13 +90,23 @@ class KeyposeTask(StudyTask):
         return rot, trans
 
     def sample_truth(self, scenes: Scenes, m: int, rng: np.random.Generator) -> np.ndarray:
-        c, n = self.cfg, len(scenes)
-        rot, trans = self._grasps(scenes)
+        return self.truth_from_draws(scenes, self.truth_draws(scenes, m, rng))
+
+    def truth_draws(self, scenes: Scenes, m: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """The random part of :meth:`sample_truth` (grasp, jitter), in its order: split off so the
+        deterministic part can run once on several generators' draws (the study's seed ensembles)."""
+        n = len(scenes)
         k = categorical(rng, scenes.params["weights"], m)
+        return {"k": k, "rot": rng.normal(size=(n, m, 3)), "trans": rng.normal(size=(n, m, 3))}
+
+    def truth_from_draws(self, scenes: Scenes, draws: dict[str, np.ndarray]) -> np.ndarray:
+        """True keyposes ``(N, m, 1, 7)`` from :meth:`truth_draws` (row by row: scenes may be concatenated)."""
+        c, k = self.cfg, draws["k"]
+        rot, trans = self._grasps(scenes)
         R = np.take_along_axis(rot, k[..., None, None], 1)                       # (N, m, 3, 3)
         p = np.take_along_axis(trans, k[..., None], 1)
-        R = R @ rotvec_to_matrix(rng.normal(size=(n, m, 3)) * c.jitter_rot)
-        p = p + rng.normal(size=(n, m, 3)) * c.jitter_trans
+        R = R @ rotvec_to_matrix(draws["rot"] * c.jitter_rot)
+        p = p + draws["trans"] * c.jitter_trans
         return poses_to_actions(R, p, self.rot_scale, self.grip)[:, :, None]      # (N, m, 1, 7)
 
     def mode_centers(self, scenes: Scenes) -> ModeCenters:

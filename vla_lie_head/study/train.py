@@ -40,6 +40,9 @@ class TrainConfig:
     val_samples: int = 16
     num_inference_steps: int = 10
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    # runner: train the seeds of one task x head together (study/ensemble.py; each run's numbers as alone,
+    # to float32 tolerance), not part of a run's configuration key
+    ensemble_seeds: bool = False
 
 
 def _lr_factor(step: int, cfg: TrainConfig) -> float:
