@@ -107,7 +107,7 @@ def main() -> None:
                 results["new"] = run_new(cfg_dict, jobs, f"{tmp}/runs_new", parts)
                 results["new_parts"] = {k: round(v, 2) for k, v in parts.items()}
         n = len(jobs)
-        row = {"pair": pair, "runs": n, "mode": ens.pick_mode(cfg.task_configs.build(task), cfg.train),
+        row = {"pair": pair, "runs": n, "mode": ens.pick_mode(cfg.task_configs.build(task), head, cfg.train),
                "old_cpu_s": round(results["old"], 2), "new_cpu_s": round(results["new"], 2),
                "old_runs_per_cpu_hour": round(3600 * n / results["old"], 1),
                "new_runs_per_cpu_hour": round(3600 * n / results["new"], 1),

@@ -58,7 +58,7 @@ def test_loop_ensemble_is_bit_identical_to_solo_runs(task_name, head):
         assert torch.equal(rng_state, m.noise.get_state())  # the global RNG a solo run leaves behind
 
 
-@pytest.mark.parametrize("task_name,head", [("keypose", "lie"), ("keypose", "rotmat9")])
+@pytest.mark.parametrize("task_name,head", [("keypose", "lie"), ("keypose", "rotmat9"), ("chunk", "lie")])
 def test_vmap_ensemble_matches_solo_runs_to_float32_tolerance(task_name, head):
     torch.set_num_threads(1)
     solo, members = _solo_and_ensemble(task_name, head, "vmap")

@@ -13,12 +13,13 @@ overhead where it can be shared and keep everything else their own:
   all members' tensors is the same maths per member);
 * validation and evaluation run per member through the solo code (:func:`.train.validate`).
 
-Two ways to compute the members' losses, picked per task by measurement (``benchmarks/bench_study_throughput.py``):
+Two ways to compute the members' losses, picked per task x head by measurement (:func:`pick_mode`):
 ``loop`` -- each member's own forward, one backward of the sum (bit-identical to the solo runs: separate
 graphs, the sum's gradient is 1 for each); ``vmap`` -- the members' parameters stacked
-(``torch.func.stack_module_state``) and one ``vmap(functional_call)`` forward/backward, which pays where
-the per-op overhead dominates (keypose: one chunk step) and changes float32 rounding (batched kernels,
-the math attention kernel), so members then match their solo runs to float32 tolerance, not bitwise.
+(``torch.func.stack_module_state``) and one ``vmap(functional_call)`` forward/backward, which pays for
+every score head (fewer, larger kernels; most on keypose's one-step chunks) and changes float32 rounding
+(batched kernels, the math attention kernel), so members then match their solo runs to float32 tolerance, not bitwise
+(tests/study/test_study_ensemble.py: parameters to 1e-3 after 12 steps, the curve to 1e-4).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from .model import StatePolicy
 from .task_base import Scenes, StudyTask
 from .train import TrainConfig, _lr_factor, validate, validation_set
 
-VMAP_MAX_TOKENS = 512  # vmap pays below this many tokens (batch x chunk size) per member, measured (module doc)
+VMAP_MAX_TOKENS = 512  # above this many tokens (batch x chunk size) per member the l1 head loops (pick_mode)
 
 
 @dataclass
@@ -174,8 +175,15 @@ class _VmapStep:
                 own[name].copy_(self.params[name][i])
 
 
-def pick_mode(task: StudyTask, cfg: TrainConfig) -> str:
-    return "vmap" if task.chunk_size * cfg.batch_size <= VMAP_MAX_TOKENS else "loop"
+def pick_mode(task: StudyTask, head: str, cfg: TrainConfig) -> str:
+    """``vmap`` except for the l1 head on long chunks, where it was measured to lose (its small MLP is
+    matmul-bound there: 8.4-8.9 ms per member-step looped vs 8.9-9.8 vmapped on chunk and delta); every
+    score head gains from vmap (ms per member-step, loop -> vmap, 5 seeds, 2 shared cores, load 3-5: chunk
+    lie 30-34 -> 24-26, chunk rotmat9 26-27 -> 23-25, delta lie 32 -> 23-25), as does keypose l1 (3.6-3.8
+    -> 2.7)."""
+    if head == "l1" and task.chunk_size * cfg.batch_size > VMAP_MAX_TOKENS:
+        return "loop"
+    return "vmap"
 
 
 def train_ensemble(task: StudyTask, head: str, seeds: list[int], cfg: TrainConfig, head_settings: dict[str, Any],
@@ -189,7 +197,7 @@ def train_ensemble(task: StudyTask, head: str, seeds: list[int], cfg: TrainConfi
     ``timings``: CPU seconds per part (build, draws, step, validate) are added to it."""
     clock = _PartClock(timings)
     members = [build_member(task, head, s, cfg, head_settings) for s in seeds]
-    mode = mode or pick_mode(task, cfg)
+    mode = mode or pick_mode(task, head, cfg)
     step_fn = {"loop": _LoopStep, "vmap": _VmapStep}[mode](members, cfg, foreach)
     val = validation_set(task, cfg)
     clock.lap("build")
