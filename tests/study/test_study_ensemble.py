@@ -28,15 +28,9 @@ TINY = {"steps": 12, "eval_every": 6, "val_scenes": 4, "val_samples": 2, "pool_s
 TINY_EVAL = {"test_scenes": 4, "test_truth": 4, "num_samples": 4, "cost_repeats": 1, "closed_loop_episodes": 4}
 
 
-def _cfg(tmp_path=None, **train):
-    updates = {"quick": {"train_overrides": {**TINY, **train}, "eval_overrides": TINY_EVAL}}
-    if tmp_path is not None:
-        updates.update(output_dir=str(tmp_path / "results"), runs_dir=str(tmp_path / "runs"))
-    return load_study_config("configs/study.yaml", updates=updates)
-
-
 def _solo_and_ensemble(task_name: str, head: str, mode: str):
-    cfg = _cfg()
+    cfg = load_study_config("configs/study.yaml", updates={"quick": {"train_overrides": TINY,
+                                                                     "eval_overrides": TINY_EVAL}})
     train, _, _, _ = effective_configs(cfg, True)
     task, settings = cfg.task_configs.build(task_name), head_settings(cfg, task_name)
     solo = []
