@@ -29,6 +29,9 @@ train:
   # pass_observation: the standardized observation reaches every head beside the MLP's features (issue 20: the
   # MLP alone let a linear probe recover delta's modes only to 0.10 rad / 0.12 units, the heads' bottleneck)
   encoder: {hidden_dim: 128, num_layers: 2, feature_dim: 64, pass_observation: true}
+  # the seeds of one task x head train together as one ensemble (study/ensemble.py: each run's numbers as alone,
+  # to float32 tolerance; 1.33-1.5x runs per CPU-hour, results/bench/study_throughput*.json); not in the run key
+  ensemble_seeds: true
 eval:
   test_scenes: 64
   test_truth: 32

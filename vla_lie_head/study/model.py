@@ -20,7 +20,7 @@ from vla_lie_head.heads import StateStatistics, target_to_state
 from vla_lie_head.heads.registry import HEAD_CONFIGS, build_head
 from vla_lie_head.normalization import DimensionStatistics
 
-from .sampler_rule import SamplerRule
+from .sampler_rule import SamplerRule, reference_states
 from .task_base import StudyTask
 
 
@@ -104,9 +104,9 @@ class StatePolicy(nn.Module):
         geo = build_geometry(cfg.get("geometry") or head, rot_scale=task.rot_scale)
         states = target_to_state(geo, torch.as_tensor(actions, dtype=torch.float64), task.target)
         state_stats = StateStatistics.from_states(states)
-        if settings.get("sampler_rule") is not None:
+        if settings.get("sampler_rule") is not None:  # one value per task and geometry, whatever the seed
             rule = SamplerRule(**settings["sampler_rule"])
-            cfg.update(rule.settings(geo, state_stats.std))
+            cfg.update(rule.settings(geo, StateStatistics.from_states(reference_states(task, geo)).std))
             self.sampler_settings = {k: cfg[k] for k in ("sigma_max", "prior")}
         self.head = build_head(cfg, self.encoder.output_dim, stats, state_stats=state_stats, target_states=states)
 

@@ -33,6 +33,9 @@ from .task_delta import DeltaTask
 from .train import TrainConfig, train_run
 
 
+RUNNER_ONLY = ("ensemble_seeds",)  # TrainConfig fields that say how runs are scheduled, not what a run is
+
+
 @dataclass
 class StudyJob:
     task: str
@@ -82,7 +85,8 @@ def make_jobs(cfg: StudyConfig, quick: bool) -> tuple[list[StudyJob], list[str]]
     missing = [h for h in cfg.heads if h not in HEADS]
 
     def key(task: str, variant: str | None = None) -> str:
-        blob = json.dumps({"train": to_dict(train), "eval": to_dict(ev), "task": to_dict(getattr(cfg.task_configs, task)),
+        run_train = {k: v for k, v in to_dict(train).items() if k not in RUNNER_ONLY}
+        blob = json.dumps({"train": run_train, "eval": to_dict(ev), "task": to_dict(getattr(cfg.task_configs, task)),
                            "heads": head_settings(cfg, task, variant)}, sort_keys=True)
         return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
@@ -132,25 +136,37 @@ def _run_job(cfg_dict: dict, job: StudyJob, quick: bool, runs_dir: str) -> dict:
     try:
         policy, curve = train_run(task, job.head, job.seed, train, head_settings(cfg, job.task, job.variant))
         train_s = time.perf_counter() - t0
-        metrics = evaluate_policy(policy, task, make_test_set(task, ev), ev, job.seed)
-        if job.task == "delta":  # does the conditioning carry the modes? (issue 20, item 4)
-            metrics["probe"] = mode_probe(policy, task, job.seed)
+        metrics = measure_run(policy, task, make_test_set(task, ev), ev, job)
     except Exception as e:  # a failed job is recorded, the others go on
         return {"name": job.name, "status": f"failed: {type(e).__name__}: {e}",
                 "traceback": traceback.format_exc(limit=6)}
+    res = write_run(job, policy, curve, metrics, quick, runs_dir, train_seconds=train_s,
+                    total_seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
+    return {"name": job.name, "status": "ok", "seconds": res["total_seconds"]}
+
+
+def measure_run(policy, task, test, ev, job: StudyJob) -> dict:
+    """Every metric of one trained run (the solo and the ensemble paths alike)."""
+    metrics = evaluate_policy(policy, task, test, ev, job.seed)
+    if job.task == "delta":  # does the conditioning carry the modes? (issue 20, item 4)
+        metrics["probe"] = mode_probe(policy, task, job.seed)
+    return metrics
+
+
+def write_run(job: StudyJob, policy, curve: list[dict], metrics: dict, quick: bool, runs_dir: str,
+              **costs) -> dict:
+    """The run's weights (runs_dir) and its result file (atomic: written only when all is done)."""
     weights = Path(runs_dir) / ("quick" if quick else "full") / job.task / (job.path.stem + ".pt")
     weights.parent.mkdir(parents=True, exist_ok=True)
     torch.save(policy.state_dict(), weights)
     res = {"task": job.task, "head": job.head, "seed": job.seed, "key": job.key, "variant": job.variant,
            "sampler_settings": getattr(policy, "sampler_settings", {}), "curve": curve,
-           "metrics": metrics, "train_seconds": train_s, "total_seconds": time.perf_counter() - t0,
-           "cpu_seconds": time.process_time() - c0,
-           "num_parameters": sum(p.numel() for p in policy.parameters())}
+           "metrics": metrics, **costs, "num_parameters": sum(p.numel() for p in policy.parameters())}
     job.path.parent.mkdir(parents=True, exist_ok=True)
     tmp = job.path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(res, indent=1))
     tmp.replace(job.path)
-    return {"name": job.name, "status": "ok", "seconds": res["total_seconds"]}
+    return res
 
 
 def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print) -> list[dict]:
@@ -165,12 +181,19 @@ def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print
     os.environ["OMP_NUM_THREADS"] = "1"  # the workers inherit it
     try:
         with ProcessPoolExecutor(max_workers=cfg.parallel_jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_job, cfg_dict, j, quick, cfg.runs_dir): j for j in todo}
-            for i, fut in enumerate(as_completed(futures), 1):
-                res = fut.result()
-                extra = f" ({res['seconds']:.0f} s)" if "seconds" in res else ""
-                progress(f"  [{i}/{len(todo)}] {res['name']}: {res['status']}{extra}")
-                results.append(res)
+            if effective_configs(cfg, quick)[0].ensemble_seeds:  # one task x head's seeds per worker call
+                from .ensemble_runner import group_jobs, run_ensemble_job
+                futures = [pool.submit(run_ensemble_job, cfg_dict, g, quick, cfg.runs_dir) for g in group_jobs(todo)]
+            else:
+                futures = [pool.submit(_run_job, cfg_dict, j, quick, cfg.runs_dir) for j in todo]
+            i = 0
+            for fut in as_completed(futures):
+                out = fut.result()
+                for res in (out if isinstance(out, list) else [out]):
+                    i += 1
+                    extra = f" ({res['seconds']:.0f} s)" if "seconds" in res else ""
+                    progress(f"  [{i}/{len(todo)}] {res['name']}: {res['status']}{extra}")
+                    results.append(res)
     finally:
         if env_threads is None:
             os.environ.pop("OMP_NUM_THREADS", None)
@@ -202,6 +225,7 @@ def truth_references(cfg: StudyConfig, quick: bool, progress=print) -> dict[str,
 def floor_key(cfg: StudyConfig, quick: bool, task: str, head: str) -> str:
     train, ev, seeds, _ = effective_configs(cfg, quick)
     blob = json.dumps({"task": to_dict(getattr(cfg.task_configs, task)), "head": head, "bank": cfg.floor_bank,
+                       "rule_reference": "fixed-draw-v1",  # the sampler rule's stds (sampler_rule.reference_states)
                        "pool": train.pool_scenes, "seed": seeds[0], "eval": to_dict(ev),
                        "settings": head_settings(cfg, task)}, sort_keys=True)
     return f"{task}/{head}/" + hashlib.sha1(blob.encode()).hexdigest()[:16]

@@ -15,7 +15,10 @@ level be a few data stds wide. The rule, per geometry and task, from the trainin
 * the prior is the geometry's own t = 1 marginal, ``perturb(x0, eps, s_1)`` with ``x0`` drawn from the
   training states (``prior: marginal``), exact in every geometry (no Gaussian approximation).
 
-``sigma_min`` and K stay the study's, equal for every head.
+``sigma_min`` and K stay the study's, equal for every head. The stds come from a fixed reference draw of the
+task's truth (``reference_states``: 4096 observations, one true chunk each, its own seed), not from a run's
+training pool, so the rule gives one sigma_max per task and geometry whatever the training seed (and the seeds
+of an ensemble share one schedule).
 """
 
 from __future__ import annotations
@@ -27,7 +30,13 @@ from typing import Any
 import numpy as np
 from scipy import stats as sps
 
+import torch
+
 from vla_lie_head.geometry import ActionGeometry
+from vla_lie_head.heads.targets import target_to_state
+
+RULE_SEED = 6_000_007
+RULE_SCENES = 4096
 
 
 @dataclass
@@ -57,4 +66,12 @@ class SamplerRule:
         return {"sigma_max": round(self.sigma_max(geometry, state_std), 6), "prior": self.prior}
 
 
-__all__ = ["SamplerRule"]
+def reference_states(task, geometry: ActionGeometry) -> torch.Tensor:
+    """The rule's data: ``RULE_SCENES`` observations of ``task`` with one true chunk each, drawn from ``RULE_SEED``,
+    in the geometry's state coordinates (float64)."""
+    rng = np.random.default_rng(RULE_SEED)
+    actions = task.sample_truth(task.draw_scenes(RULE_SCENES, rng), 1, rng)[:, 0]
+    return target_to_state(geometry, torch.as_tensor(actions, dtype=torch.float64), task.target)
+
+
+__all__ = ["SamplerRule", "reference_states"]
