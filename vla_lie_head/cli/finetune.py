@@ -30,6 +30,7 @@ from pathlib import Path
 
 from vla_lie_head.heads.registry import HEADS
 from vla_lie_head.training.checkpoint import CheckpointError
+from vla_lie_head.training.stop_signals import TrainingStopped
 from vla_lie_head.utils.config import flag_override
 
 from .common import add_set_option, error_text, is_first_process
@@ -115,9 +116,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Configuration and input problems: one line and exit 2 (the run directory untouched); a diverged
-    loss: one line and exit 1. In a multi-process launch every rank meets the same refusal; rank 0 says
-    it, and a launch ends without the launcher's traceback (``launch.end_launch_quietly``). With
-    ``--launch`` the refusals are met here, before any launcher (``front_end``)."""
+    loss: one line and exit 1; SIGTERM / SIGUSR1: a checkpoint of the last step, then exit 128 + signal.
+    In a multi-process launch every rank meets the same refusal; rank 0 says it, and a launch ends without
+    the launcher's traceback (``launch.end_launch_quietly``). With ``--launch`` the refusals are met here,
+    before any launcher (``front_end``)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
     try:
@@ -127,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"finetune: error: {error_text(err)}", file=sys.stderr)
         end_launch_quietly(2)
         return 2
+    except TrainingStopped as stop:  # SIGTERM / SIGUSR1: the checkpoint is written (the trainer said so)
+        end_launch_quietly(stop.exit_code)
+        return stop.exit_code
     except FloatingPointError as err:  # the training diverged
         print(f"finetune: error: {error_text(err)}", file=sys.stderr)
         end_launch_quietly(1)

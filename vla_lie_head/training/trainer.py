@@ -24,7 +24,8 @@ from tqdm.auto import tqdm
 
 from vla_lie_head.utils.lock import LockedError, PathLock
 
-from .checkpoint import TrainingProgress, install_checkpoint_hooks, load_first_readable, save_checkpoint
+from .checkpoint import (TrainingProgress, checkpoint_name, install_checkpoint_hooks, load_first_readable,
+                         save_checkpoint)
 from .config import TrainConfig
 from .data_setup import build_datasets, build_loaders
 from .metrics_log import MetricsLogger, truncate_metrics
@@ -42,9 +43,11 @@ from .run_files import (
     val_history,
     write_config,
 )
+from .stop_signals import StopRequest, TrainingStopped
 from .validation import evaluate
 
-__all__ = ["CONFIG_FILE", "LOCK_FILE", "POLICY_DIR", "TrainResult", "make_accelerator", "summarize", "train"]
+__all__ = ["CONFIG_FILE", "LOCK_FILE", "POLICY_DIR", "TrainResult", "TrainingStopped", "make_accelerator",
+           "summarize", "train"]
 
 UNITS = ("units: rot_err_deg in degrees; trans_err and action_l1 in raw action units (translation: 1 unit = "
          "0.05 m in LIBERO's controller); gripper_acc is the fraction of steps with the right gripper sign")
@@ -101,7 +104,8 @@ def _lock_run_dir(accelerator: Accelerator, run_dir: Path) -> PathLock | None:
 def train(cfg: TrainConfig, resume: str | None = None, callbacks: Sequence[StepCallback] = ()) -> TrainResult:
     """Run (or continue, with ``resume`` = ``"latest"`` / a path) the training described by ``cfg``.
 
-    The run directory is locked for the whole run: a second trainer on it is refused.
+    The run directory is locked for the whole run: a second trainer on it is refused. SIGTERM or SIGUSR1
+    during the loop: a checkpoint of the last finished step, then :class:`TrainingStopped` (``stop_signals``).
     """
     if cfg.run.num_threads is not None:
         torch.set_num_threads(cfg.run.num_threads)
@@ -135,6 +139,7 @@ class _Training:
         self.paused_s = 0.0  # seconds spent validating / checkpointing since the last log line (not training)
         self.accum, self.max_steps = cfg.optim.grad_accumulation_steps, cfg.optim.max_steps
         self.global_batch = cfg.optim.batch_size * accelerator.num_processes * self.accum
+        self.stop = StopRequest()
 
     def build(self, resume: str | None) -> None:
         """Check the run directory, then the data, the policy, the optimizer; prepared by accelerate."""
@@ -279,6 +284,7 @@ class _Training:
         averages = Averages()
         last_saved = progress.step if self.checkpoint is not None else -1
         try:
+            self.stop.install()
             if progress.step == 0:
                 self.validate(0)
             stream = batch_stream(self.acc, self.train_loader, self.sampler, progress)
@@ -294,11 +300,15 @@ class _Training:
                     t_last, samples_since, self.paused_s = time.perf_counter(), 0, 0.0
                 bar.update(1)
                 last_saved = self.between_steps(step, last_saved)
+                self.stop_if_asked(step, last_saved)
             self.finish(last_saved)
+        except TrainingStopped:
+            raise
         except BaseException as e:
             self.logger.log(progress.step, "error", {"error": f"{type(e).__name__}: {e}"})
             raise
         finally:
+            self.stop.uninstall()
             bar.close()
             self.logger.close()
         self.result.steps = progress.step
@@ -315,6 +325,19 @@ class _Training:
         for cb in self.callbacks:
             cb(step)
         return last_saved
+
+    def stop_if_asked(self, step: int, last_saved: int) -> None:
+        """A signal on any process: every process saves this step (unless just saved) and the run ends."""
+        signum = self.stop.agreed(self.acc)
+        if not signum:
+            return
+        if last_saved != step:
+            self.save(step)
+        stopped = TrainingStopped(signum, step, str(self.run_dir / "checkpoints" / checkpoint_name(step)))
+        self.logger.log(step, "stopped", {"signal": signum})
+        if self.main:
+            tqdm.write(f"[finetune] {stopped}")
+        raise stopped
 
     def finish(self, last_saved: int) -> None:
         """The end: a final checkpoint (to extend the run later), validation, then the policy directory."""
