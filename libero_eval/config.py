@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from vla_lie_head.cluster.config import ClusterConfig
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
 from .protocol import GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
@@ -44,6 +45,8 @@ class EvalJobConfig:
     retry_crashed: bool = True  # rerun episodes recorded as crashes
     progress: bool = True
     summary: bool = True
+    known_records: list[str] = field(default_factory=list)  # more episode files whose finished episodes count as done
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)  # engine slurm: shards as a job array (cluster.py)
 
     def __post_init__(self) -> None:
         if not self.suites:
@@ -67,7 +70,8 @@ class EvalJobConfig:
                              f"(--gripper-convention oft), got {self.gripper_convention!r}")
         self.seeds = [int(s) for s in self.seeds]
         self.video_episodes = [str(v) for v in self.video_episodes]
-
+        if self.cluster.on_slurm and self.shard not in (None, ""):
+            raise ValueError(f"shard {self.shard!r}: --cluster slurm makes the shards itself; drop --shard")
 
     @property
     def suites(self) -> list[str]:

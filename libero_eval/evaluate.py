@@ -12,7 +12,7 @@ from vla_lie_head.utils.lock import PathLock
 from .config import EvalJobConfig
 from .env import EpisodeSpec
 from .policies import LoadedPolicy, check_gripper_convention, load_policy
-from .results import EpisodeWriter, is_crash, latest_by_key, record_key
+from .results import EpisodeWriter, is_crash, latest_by_key, read_records, record_key
 from .runner import Job, RunnerOptions, WorkerPool
 from .suites import TaskInfo, max_steps_for, select_tasks, split_suite
 
@@ -109,7 +109,12 @@ def _jobs_to_run(cfg: EvalJobConfig, lp: LoadedPolicy, all_specs: list, done: di
 
 
 def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
-    """Run (or resume) every policy of ``cfg``; returns paths and run statistics."""
+    """Run (or resume) every policy of ``cfg``; returns paths and run statistics (``cluster.engine: slurm``:
+    as a job array, ``cluster.evaluate_on_cluster``)."""
+    if cfg.cluster.on_slurm:
+        from .cluster import evaluate_on_cluster
+
+        return evaluate_on_cluster(cfg)
     if not cfg.policies:
         raise ValueError("no policy to evaluate: give --policy DIR|random|zero or a config with 'policies'")
     shard = parse_shard(cfg.shard)
@@ -127,7 +132,8 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     lock = PathLock(path.with_name(f".{path.name}.lock"), "evaluation output",
                     f" or give another --out (this one writes {path})")
     with lock, EpisodeWriter(path) as writer:
-        done = latest_by_key(writer.existing)
+        known = [r for f in cfg.known_records for r in read_records(f)]  # e.g. a cluster job's merged file
+        done = latest_by_key(known + writer.existing)
         pool: WorkerPool | None = None
         try:
             for entry in cfg.policies:

@@ -8,6 +8,8 @@ set with ``--set key=value`` (the value parsed as YAML, checked against the fiel
   vla-eval --policy random --suite libero_10 --seeds 0 1 --trials-per-task 1 --max-steps 20 \\
       --workers 2 --out runs/eval_smoke
   vla-eval --config configs/eval_libero_long.yaml --shard 0/4 --set worker_timeout_s=1800
+  vla-eval --config configs/eval_libero_long.yaml --cluster slurm --partition gpu --gpus-per-task 1 \\
+      --time-min 240                         # a Slurm job array of shards; rerun it to run what is missing
 """
 
 from __future__ import annotations
@@ -40,6 +42,14 @@ SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
                           "per_sample (default): one policy call per waiting episode, episodes bit-identical with "
                           "any number of workers; batched: one call for all waiting workers (faster on a GPU, "
                           "not reproducible)"),
+    # on a Slurm cluster (libero_eval/cluster.py): the shards as one job array through submitit
+    "--cluster": ("cluster.engine", None, "slurm: run the job as a Slurm job array of shards (none: here)"),
+    "--shards": ("cluster.shards", None, "with --cluster: array tasks (default: one per 50 episodes)"),
+    "--partition": ("cluster.partition", None, "with --cluster: the Slurm partition"),
+    "--time-min": ("cluster.time_min", None, "with --cluster: each shard's time limit in minutes"),
+    "--cpus-per-task": ("cluster.cpus_per_task", None, "with --cluster: CPUs per shard (default: workers + 1)"),
+    "--gpus-per-task": ("cluster.gpus_per_task", None, "with --cluster: GPUs per shard (a policy loaded in it)"),
+    "--array-parallelism": ("cluster.array_parallelism", None, "with --cluster: shards running at once"),
 }
 
 
@@ -57,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     for flag, (field, nargs, text) in SHORTHANDS.items():
         p.add_argument(flag, dest=field, nargs=nargs, help=f"{text} (= --set {field}=...)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (= --set progress=false)")
+    p.add_argument("--no-wait", action="store_true",
+                   help="with --cluster: submit and return; the same command again collects (= --set cluster.wait=false)")
     add_set_option(p, "--set worker_timeout_s=1800 --set render_every_step=true")
     p.add_argument("--print-config", action="store_true", help="print the resolved job and exit")
     p.add_argument("--json", action="store_true", help="print the full result (paths, run statistics) as JSON")
@@ -80,6 +92,8 @@ def job_overrides(a: argparse.Namespace) -> list[str]:
         out += flag_override(field, raw)
     if a.no_progress:
         out.append("progress=false")
+    if a.no_wait:
+        out.append("cluster.wait=false")
     if a.policy:
         if len(a.policy) > 1 and (a.name or a.group or a.training_seed is not None):
             raise ValueError("--name/--group/--training-seed apply to a single --policy; use --config for several")
@@ -120,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def result_lines(result: dict) -> list[str]:
     """One line per policy, then where the summary and the records are (``--json``: everything)."""
+    if "shards" in result:  # a job array (libero_eval/cluster.py): what is recorded, per policy
+        return cluster_lines(result)
     lines = []
     for run in result["runs"]:
         if not run.get("ran"):
@@ -133,4 +149,21 @@ def result_lines(result: dict) -> list[str]:
     lines.append(f"summary: {summary}" if summary else f"episodes: {result['episodes_file']}")
     if summary:
         lines.append(f"episodes: {result['episodes_file']}")
+    return lines
+
+
+def cluster_lines(result: dict) -> list[str]:
+    """A job array's outcome: per policy the episodes recorded, then the shards still missing episodes."""
+    lines = []
+    for run in result["runs"]:
+        done = run["episodes"] - run["crashes"]
+        rate = f"{100.0 * run['successes'] / done:.1f}%" if done else "n/a"
+        lines.append(f"{run['policy_id']}: {run['successes']}/{done} successes ({rate}), {run['crashes']} crashes, "
+                     f"{run['episodes']} episodes recorded")
+    if result["missing_shards"]:
+        lines.append(f"{len(result['missing_shards'])} of {result['shards']} shards miss episodes: rerun the command")
+    summary = (result.get("summary") or {}).get("markdown")
+    if summary:
+        lines.append(f"summary: {summary}")
+    lines.append(f"episodes: {result['episodes_file']}")
     return lines

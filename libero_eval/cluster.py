@@ -1,0 +1,221 @@
+"""An evaluation job as a Slurm job array (``vla-eval ... --cluster slurm``), through ``submitit``.
+
+The job's episode list (policies x suites x tasks x seeds x trials, the order of ``build_specs``) is cut
+into ``cluster.shards`` contiguous shards, exactly as ``--shard i/n`` cuts it. Array task *k* runs the
+ordinary harness on shard *k* with its own worker pool (and its own policy, on its own GPU if it has one)
+and appends to its own ``episodes.shard-k-of-n.jsonl``, each record fsync'ed as it ends. The command waits,
+shows finished / running / failed / pending shards and the episodes recorded, then merges every shard file
+(and what ``episodes.jsonl`` already held) into ``episodes.jsonl`` and writes the usual summary.
+
+Resubmitting the same command submits only the shards with episodes missing, and those run only their
+missing episodes (the harness's resume): a shard cancelled with ``scancel`` or stopped by its time limit
+loses only its episodes in flight. Shards still queued or running from an earlier submission
+(``slurm/shards.json``) are watched, not submitted twice. submitit's files and each task's logs are in
+``<out>/slurm/<job id>/``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+from vla_lie_head.cluster.slurm import LOG_DIR, JobState, attach, count_states, job_states, make_executor
+from vla_lie_head.utils.config import from_dict, to_dict
+from vla_lie_head.utils.lock import PathLock
+
+from .config import EvalJobConfig
+from .evaluate import build_specs, episodes_path, shard_slice
+from .results import combine_records, is_crash, read_records
+from .suites import select_tasks
+
+log = logging.getLogger(__name__)
+EPISODES_PER_SHARD = 50  # the default shard size: one libero_10 task at OFT's 50 trials
+STATE_FILE = "shards.json"
+_SHARD_FILE = re.compile(r"^episodes\.shard-(\d+)-of-(\d+)\.jsonl$")
+
+
+def run_shard(cfg_dict: dict, index: int, count: int) -> dict:
+    """One array task: the harness on shard ``index`` of ``count`` (what a submitit job calls)."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from .evaluate import evaluate
+
+    out = Path(cfg_dict["out"])
+    cfg = from_dict(EvalJobConfig, {**cfg_dict, "shard": f"{index}/{count}", "summary": False, "progress": False,
+                                    "cluster": {}, "known_records": [str(out / "episodes.jsonl")]}, "shard")
+    result = evaluate(cfg)
+    return {"shard": index, "episodes_file": result["episodes_file"],
+            "ran": sum(r.get("ran", 0) for r in result["runs"]),
+            "crashes": sum(r.get("crashes", 0) for r in result["runs"])}
+
+
+def shard_count(cfg: EvalJobConfig, episodes: int, out: Path) -> int:
+    """``cluster.shards`` (default: one per 50 episodes); the count shard files on disk were made with wins,
+    and a different explicit one is refused (its files would not see each other's episodes)."""
+    on_disk = {int(m.group(2)) for p in out.glob("episodes.shard-*-of-*.jsonl") if (m := _SHARD_FILE.match(p.name))}
+    if len(on_disk) > 1:
+        raise ValueError(f"{out} holds shard files of {sorted(on_disk)} shards; merge them first (vla-report "
+                         "--merge-to) or give another --out")
+    wanted = cfg.cluster.shards
+    if on_disk:
+        (have,) = on_disk
+        if wanted is not None and wanted != have:
+            raise ValueError(f"{out} was sharded into {have}; rerun with --shards {have} (or another --out)")
+        return have
+    return min(episodes, wanted or max(1, math.ceil(episodes / EPISODES_PER_SHARD)))
+
+
+def _finished_keys(records: list[dict], retry_crashed: bool) -> set[tuple]:
+    """Episode ids (policy left out: it is known only once loaded) with a finished record."""
+    return {(r["eval_seed"], r["suite"], r["task_id"], r["trial"], r["policy_id"])
+            for r in records if not (retry_crashed and is_crash(r))}
+
+
+class ShardPlan:
+    """The shards of one job: which episodes each holds, and how many of them are recorded."""
+
+    def __init__(self, cfg: EvalJobConfig):
+        self.cfg, self.out = cfg, Path(cfg.out)
+        tasks = [t for suite in cfg.suites for t in select_tasks(suite, cfg.tasks)]
+        specs = [s for s, _ in build_specs(cfg, tasks)]
+        self.count = shard_count(cfg, len(specs), self.out)
+        self.episodes = [{(s.eval_seed, s.suite, s.task_id, s.trial) for s in shard_slice(specs, k, self.count)}
+                         for k in range(self.count)]
+        self.per_shard = [len(e) * len(cfg.policies) for e in self.episodes]
+        self.merged = self.out / "episodes.jsonl"
+
+    def shard_file(self, k: int) -> Path:
+        return episodes_path(self.out, (k, self.count))
+
+    def recorded(self, k: int, merged: list[dict] | None = None) -> int:
+        """Finished episodes of shard ``k`` in its own file and in the merged file."""
+        records = read_records(self.shard_file(k)) + (merged if merged is not None else read_records(self.merged))
+        keys = _finished_keys(records, self.cfg.retry_crashed)
+        return sum(1 for key in keys if key[:4] in self.episodes[k])
+
+    def missing(self) -> list[int]:
+        merged = read_records(self.merged)
+        return [k for k in range(self.count) if self.recorded(k, merged) < self.per_shard[k]]
+
+
+def evaluate_on_cluster(cfg: EvalJobConfig) -> dict[str, Any]:
+    """Submit the missing shards as one array, wait for them, merge, write the summary (see the module doc)."""
+    if not cfg.policies:
+        raise ValueError("no policy to evaluate: give --policy DIR|random|zero or a config with 'policies'")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = ShardPlan(cfg)
+    lock = PathLock(out / ".episodes.jsonl.lock", "evaluation output",
+                    f" or give another --out (this one writes {plan.merged})")
+    with lock:
+        jobs = _submit_missing(cfg, plan)
+        if jobs and not cfg.cluster.wait:
+            print(f"[cluster] submitted {len(jobs)} shard(s) of {plan.count}: {', '.join(j.job_id for j in jobs)}; "
+                  f"logs in {out / LOG_DIR}; rerun the same command to collect them", flush=True)
+            return {"episodes_file": str(plan.merged), "runs": [], "submitted": [j.job_id for j in jobs]}
+        states = _watch(cfg, plan, jobs) if jobs else []
+        return _merge_and_report(cfg, plan, states)
+
+
+def _state_path(out: Path) -> Path:
+    return out / LOG_DIR / STATE_FILE
+
+
+def _submit_missing(cfg: EvalJobConfig, plan: ShardPlan) -> list[Any]:
+    """Jobs for every shard with missing episodes: those of an earlier submission still in the queue, and a
+    new array for the others."""
+    todo = plan.missing()
+    if not todo:
+        return []
+    folder = plan.out / LOG_DIR
+    saved = json.loads(_state_path(plan.out).read_text()) if _state_path(plan.out).is_file() else {}
+    earlier = {int(k): attach(folder, v) for k, v in saved.get("jobs", {}).items()
+               if saved.get("count") == plan.count and int(k) in todo}
+    alive = {k: j for k, j, s in zip(earlier, earlier.values(), job_states(list(earlier.values())))
+             if s.state in ("pending", "running")}
+    new = [k for k in todo if k not in alive]
+    jobs = dict(alive)
+    if new:
+        cpus = cfg.workers + 1  # the workers and the policy's process
+        ex = make_executor(cfg.cluster, folder, f"vla-eval-{plan.out.name}", cpus_per_task=cpus)
+        cfg_dict = {**to_dict(cfg), "cluster": {}}
+        submitted = ex.map_array(run_shard, [cfg_dict] * len(new), new, [plan.count] * len(new))
+        jobs.update(zip(new, submitted))
+        saved_jobs = {**saved.get("jobs", {}), **{str(k): j.job_id for k, j in zip(new, submitted)}}
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = _state_path(plan.out).with_suffix(".tmp")
+        tmp.write_text(json.dumps({"count": plan.count, "jobs": saved_jobs}, indent=1))
+        tmp.replace(_state_path(plan.out))
+    print(f"[cluster] {plan.count} shards; {len(todo)} with episodes to run: {len(new)} submitted"
+          f"{f' (array {jobs[new[0]].job_id.split(chr(95))[0]})' if new else ''}, {len(alive)} still queued from "
+          f"before; logs in {folder}", flush=True)
+    return [jobs[k] for k in sorted(jobs)]
+
+
+def _watch(cfg: EvalJobConfig, plan: ShardPlan, jobs: list[Any]) -> list[JobState]:
+    """Poll until no shard is pending or running; a progress bar of the episodes recorded."""
+    from tqdm import tqdm
+
+    total = sum(plan.per_shard)
+    bar = tqdm(total=total, desc=f"eval on slurm ({plan.count} shards)", unit="ep", dynamic_ncols=True,
+               disable=not cfg.progress)
+    try:
+        while True:
+            states = job_states(jobs)
+            merged = read_records(plan.merged)
+            done = sum(min(plan.recorded(k, merged), plan.per_shard[k]) for k in range(plan.count))
+            bar.update(done - bar.n)
+            bar.set_postfix_str(f"shards: {count_states(states)}")
+            if not any(s.state in ("pending", "running") for s in states):
+                return states
+            time.sleep(cfg.cluster.poll_s)
+    finally:
+        bar.close()
+
+
+def _merge_and_report(cfg: EvalJobConfig, plan: ShardPlan, states: list[JobState]) -> dict[str, Any]:
+    """``episodes.jsonl`` = what it held + every shard file (duplicates dropped); then the summary."""
+    for s in states:
+        if s.state == "failed":
+            print(f"[cluster] shard job {s.job_id} failed: {s.detail} (log: {s.log})", flush=True)
+    sources = [(str(plan.merged), read_records(plan.merged))]
+    sources += [(str(plan.shard_file(k)), read_records(plan.shard_file(k))) for k in range(plan.count)]
+    chosen, report = combine_records(sources)
+    tmp = plan.merged.with_name(plan.merged.name + ".tmp")
+    with tmp.open("w", encoding="utf-8") as fh:
+        for rec in chosen.values():
+            fh.write(json.dumps(rec, sort_keys=True) + "\n")
+    tmp.replace(plan.merged)
+    missing = plan.missing()
+    result: dict[str, Any] = {"episodes_file": str(plan.merged), "shards": plan.count,
+                              "shard_jobs": [s.__dict__ for s in states], "missing_shards": missing,
+                              "merge": {"merged": report.merged, "duplicates": report.duplicates,
+                                        "conflicts": len(report.conflicts)}, "runs": _runs(chosen.values())}
+    if missing:
+        left = sum(plan.per_shard[k] - plan.recorded(k) for k in missing)
+        print(f"[cluster] {left} episodes in {len(missing)} shard(s) are not recorded yet; rerun the same command "
+              "to run only those", flush=True)
+    if cfg.summary and chosen:
+        from .report import write_report
+
+        result["summary"] = write_report([plan.merged], plan.out)
+    return result
+
+
+def _runs(records) -> list[dict[str, Any]]:
+    """Per policy, the counts ``result_lines`` prints (every recorded episode of the job)."""
+    by: dict[str, dict[str, Any]] = {}
+    for r in records:
+        run = by.setdefault(r["policy_id"], {"policy_id": r["policy_id"], "episodes": 0, "crashes": 0,
+                                             "successes": 0, "skipped": 0, "wall_s": 0.0})
+        run["episodes"] += 1
+        run["crashes"] += int(is_crash(r))
+        run["successes"] += int(bool(r.get("success")))
+        run["wall_s"] += float(r.get("seconds") or 0.0)
+    for run in by.values():
+        run["ran"] = run["episodes"]
+    return list(by.values())
