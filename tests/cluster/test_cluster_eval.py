@@ -58,7 +58,7 @@ def _wait_for(cond, timeout_s: float = 300) -> None:
 
 def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_completes_it(slurm, tmp_path, capsys):
     out = tmp_path / "eval"
-    cfg = _job(out, trials=6, max_steps=16, shards=2)
+    cfg = _job(out, trials=6, max_steps=8, shards=2)
     first: dict = {}
     thread = threading.Thread(target=lambda: first.update(evaluate(cfg)))
     thread.start()
