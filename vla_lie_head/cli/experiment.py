@@ -4,6 +4,7 @@ Examples:
   python scripts/run_experiment.py                 # the geometry study: tasks delta/keypose/chunk x 6 heads x
                                                    # 5 training seeds, scored against the true distribution
   python scripts/run_experiment.py --quick         # the same in about 3 minutes (what CI runs)
+  python scripts/run_experiment.py --cluster slurm --partition cpu   # every run one Slurm array task
   python scripts/run_experiment.py --config configs/experiment_vla.yaml
                                                    # the tiny VLA backbone on the synthetic demo dataset
   python scripts/run_experiment.py --config configs/experiment_libero_long.yaml --dry-run
@@ -26,8 +27,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default="configs/experiment_cpu.yaml", help="experiment YAML")
     p.add_argument("--quick", action="store_true", help="short trainings, 2 seeds: a 3-minute check")
     p.add_argument("--dry-run", action="store_true", help="print the jobs and outputs, check inputs, run nothing")
+    p.add_argument("--cluster", choices=["none", "slurm"], default=None,
+                   help="slurm: every study run (task x head x seed) one Slurm array task (= --set cluster.engine=slurm)")
+    p.add_argument("--partition", help="with --cluster slurm: the partition (= --set cluster.partition=...)")
+    p.add_argument("--time-min", help="with --cluster slurm: each run's time limit in minutes")
     add_set_option(p, "--set study.seeds=[0,1] or --set libero.checkpoint_path=/models/openvla-7b")
     return p
+
+
+def cluster_overrides(args: argparse.Namespace) -> list[str]:
+    """The cluster flags as overrides (``--set`` comes after them and wins)."""
+    from vla_lie_head.utils.config import flag_override
+
+    return (flag_override("cluster.engine", args.cluster) + flag_override("cluster.partition", args.partition)
+            + flag_override("cluster.time_min", args.time_min))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         from vla_lie_head.experiment import load_experiment_config
         from vla_lie_head.experiment.runner import run_experiment
 
-        cfg = load_experiment_config(args.config, args.overrides)
+        cfg = load_experiment_config(args.config, cluster_overrides(args) + list(args.overrides))
         run_experiment(cfg, quick=args.quick, dry_run=args.dry_run, progress=lambda m: print(m, flush=True))
         return 0
 

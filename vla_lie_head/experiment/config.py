@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vla_lie_head.cluster.config import ClusterConfig
 from vla_lie_head.heads.registry import HEADS as REGISTERED_HEADS
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
@@ -69,6 +70,7 @@ class ExperimentConfig:
     # updates merged into it (e.g. ``--set study.seeds=[0,1]``); heads/seeds/dirs above are then unused
     study_config: str = "configs/study.yaml"
     study: dict = field(default_factory=dict)
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)  # engine slurm: mode "study", one array task per run
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -80,6 +82,9 @@ class ExperimentConfig:
             raise ValueError(f"experiment.seeds: expected distinct training seeds, got {self.seeds}")
         if self.parallel_jobs < 1:
             raise ValueError(f"experiment.parallel_jobs must be >= 1, got {self.parallel_jobs}")
+        if self.cluster.on_slurm and self.mode != "study":
+            raise ValueError(f"--cluster slurm runs the geometry study (mode study), not mode {self.mode!r}; for "
+                             "LIBERO-Long submit the printed commands with vla-finetune / vla-eval --cluster slurm")
 
 
 def load_experiment_config(path: str | Path | None, overrides: list[str] | None = None) -> ExperimentConfig:

@@ -149,7 +149,14 @@ def _run_study_mode(cfg: ExperimentConfig, quick: bool, dry_run: bool, progress)
         progress("\n".join(f"note: {n}" for n in notes) or "all heads available")
         return None
     torch.set_num_threads(1)
-    return run_study(study, quick=quick, progress=progress)
+    executor = None
+    if cfg.cluster.on_slurm:  # one Slurm array task per run; logs in the study's output directory
+        from vla_lie_head.cluster.jobs import slurm_executor
+        from vla_lie_head.study.runner import effective_configs
+
+        folder = effective_configs(study, quick)[3] / "slurm"
+        executor = slurm_executor(cfg.cluster, folder, "vla-study", say=progress)
+    return run_study(study, quick=quick, progress=progress, executor=executor)
 
 
 def run_experiment(cfg: ExperimentConfig, quick: bool = False, dry_run: bool = False, progress=print) -> Path | None:

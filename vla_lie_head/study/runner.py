@@ -2,7 +2,8 @@
 
 A job writes ``<output_dir>/runs/<task>/<head>-seed<k>.json`` atomically when it has finished; a rerun
 skips every job whose file exists with the same configuration key, so a killed study loses at most
-the jobs that were running. Jobs run in ``parallel_jobs`` processes with one thread each.
+the jobs that were running. Jobs run in ``parallel_jobs`` processes with one thread each, or through
+another ``JobExecutor`` (``--cluster slurm``: one Slurm array task per run).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -111,29 +113,47 @@ def _run_job(cfg_dict: dict, job: StudyJob, quick: bool, runs_dir: str) -> dict:
     return {"name": job.name, "status": "ok", "seconds": res["total_seconds"]}
 
 
-def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print) -> list[dict]:
+# An executor runs ``fn(*call)`` for every call and reports each as it ends: ``on_end(i, result, error)``
+# (a local process pool here; a Slurm job array: vla_lie_head.cluster.jobs.slurm_executor).
+JobExecutor = Callable[[Callable[..., dict], list[tuple], Callable[[int, dict | None, str | None], None]], None]
+
+
+def local_pool(parallel_jobs: int) -> JobExecutor:
+    """``parallel_jobs`` spawned processes on this machine, one thread each."""
+    def run(fn, calls, on_end) -> None:
+        env_threads = os.environ.get("OMP_NUM_THREADS")
+        os.environ["OMP_NUM_THREADS"] = "1"  # the workers inherit it
+        try:
+            with ProcessPoolExecutor(max_workers=parallel_jobs, mp_context=get_context("spawn")) as pool:
+                futures = {pool.submit(fn, *c): i for i, c in enumerate(calls)}
+                for fut in as_completed(futures):
+                    on_end(futures[fut], fut.result(), None)
+        finally:
+            if env_threads is None:
+                os.environ.pop("OMP_NUM_THREADS", None)
+            else:
+                os.environ["OMP_NUM_THREADS"] = env_threads
+    return run
+
+
+def run_jobs(cfg: StudyConfig, jobs: list[StudyJob], quick: bool, progress=print,
+             executor: JobExecutor | None = None) -> list[dict]:
     todo = [j for j in jobs if not j.done()]
-    progress(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already done, {len(todo)} to run, "
-             f"{cfg.parallel_jobs} at a time")
+    where = f"{cfg.parallel_jobs} at a time" if executor is None else "on the cluster"
+    progress(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already done, {len(todo)} to run, {where}")
     if not todo:
         return []
     cfg_dict = to_dict(cfg)
     results = []
-    env_threads = os.environ.get("OMP_NUM_THREADS")
-    os.environ["OMP_NUM_THREADS"] = "1"  # the workers inherit it
-    try:
-        with ProcessPoolExecutor(max_workers=cfg.parallel_jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_job, cfg_dict, j, quick, cfg.runs_dir): j for j in todo}
-            for i, fut in enumerate(as_completed(futures), 1):
-                res = fut.result()
-                extra = f" ({res['seconds']:.0f} s)" if "seconds" in res else ""
-                progress(f"  [{i}/{len(todo)}] {res['name']}: {res['status']}{extra}")
-                results.append(res)
-    finally:
-        if env_threads is None:
-            os.environ.pop("OMP_NUM_THREADS", None)
-        else:
-            os.environ["OMP_NUM_THREADS"] = env_threads
+
+    def on_end(i: int, res: dict | None, error: str | None) -> None:
+        res = res if res is not None else {"name": todo[i].name, "status": f"failed: {error}"}
+        extra = f" ({res['seconds']:.0f} s)" if "seconds" in res else ""
+        progress(f"  [{len(results) + 1}/{len(todo)}] {res['name']}: {res['status']}{extra}")
+        results.append(res)
+
+    run = executor or local_pool(cfg.parallel_jobs)
+    run(_run_job, [(cfg_dict, j, quick, cfg.runs_dir) for j in todo], on_end)
     return results
 
 
@@ -169,8 +189,9 @@ def load_results(jobs: list[StudyJob]) -> list[dict]:
     return [json.loads(j.path.read_text()) for j in jobs if j.done()]
 
 
-def run_study(cfg: StudyConfig, quick: bool = False, progress=print) -> Path:
-    """Everything: the jobs, the truth references, the report (results/ and docs)."""
+def run_study(cfg: StudyConfig, quick: bool = False, progress=print, executor: JobExecutor | None = None) -> Path:
+    """Everything: the jobs (``executor``: where they run, default a local pool), the truth references, the
+    report (results/ and docs)."""
     from .report import write_study_report
 
     t0 = time.perf_counter()
@@ -180,7 +201,7 @@ def run_study(cfg: StudyConfig, quick: bool = False, progress=print) -> Path:
         progress(f"note: {n}")
     if cfg.report_only:
         progress("report_only: no runs started; reporting the finished ones")
-    ran = [] if cfg.report_only else run_jobs(cfg, jobs, quick, progress)
+    ran = [] if cfg.report_only else run_jobs(cfg, jobs, quick, progress, executor)
     failures = [r for r in ran if r["status"] != "ok"]
     missing_runs = [j.name for j in jobs if not j.done()]
     if missing_runs:
@@ -193,4 +214,4 @@ def run_study(cfg: StudyConfig, quick: bool = False, progress=print) -> Path:
     return write_study_report(cfg, quick, load_results(jobs), truth, notes, wall, progress)
 
 
-__all__ = ["StudyJob", "make_jobs", "run_jobs", "run_study", "truth_references"]
+__all__ = ["JobExecutor", "StudyJob", "local_pool", "make_jobs", "run_jobs", "run_study", "truth_references"]
