@@ -42,3 +42,13 @@ def slurm(monkeypatch):
 def queue_ids() -> list[str]:
     out = subprocess.run(["squeue", "-h", "-r", "-o", "%i"], capture_output=True, text=True, timeout=30).stdout
     return out.split()
+
+
+@pytest.fixture(scope="session")
+def demo_dir(tmp_path_factory) -> Path:
+    """The real demo dataset, once per session (as tests/training's fixture)."""
+    from vla_lie_head.data import ensure_demo_dataset
+
+    root = tmp_path_factory.mktemp("demo") / "demo"
+    ensure_demo_dataset(root)
+    return root

@@ -12,6 +12,8 @@ Examples:
       --set run.run_name=lie-seed7-2proc                            # the same under plain accelerate launch
   accelerate launch --config_file configs/accelerate/ddp.yaml scripts/finetune.py \\
       --config configs/libero_long_lie.yaml                         # OFT's LIBERO-Long recipe on 8 GPUs
+  vla-finetune --cluster slurm --nodes 2 --gpus-per-node 8 --partition gpu --time-min 1440 \\
+      --config configs/libero_long_lie.yaml                         # the same on 2 Slurm nodes; requeues on preemption
 
 Overrides: any config field as key.sub=value (value parsed as YAML, checked against the field's type),
 with --set or positionally, e.g. `optim.lr=1e-4 run.save_every=500 data.data_dir=/data/libero_10`.
@@ -33,6 +35,7 @@ from vla_lie_head.training.checkpoint import CheckpointError
 from vla_lie_head.training.stop_signals import TrainingStopped
 from vla_lie_head.utils.config import flag_override
 
+from .cluster_flags import add_cluster_options, cluster_config, job_arguments
 from .common import add_set_option, error_text, is_first_process
 from .front_end import launch
 from .launch import end_launch_quietly
@@ -66,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "launch --config_file CONFIG` (e.g. configs/accelerate/cpu_2proc.yaml); a refusal is one "
                         "line and no launcher starts")
     p.add_argument("overrides_pos", nargs="*", metavar="KEY=VALUE", help="config overrides")
+    add_cluster_options(p)
     return p
 
 
@@ -89,7 +93,28 @@ def _config(args: argparse.Namespace):
     return build_train_config(args.config, head=head, overrides=overrides_of(args))
 
 
+def _submit(args: argparse.Namespace, argv: list[str]) -> int:
+    """``--cluster slurm``: the checks ``--launch`` runs, then one Slurm job; follow it unless ``--no-wait``."""
+    if args.export or args.print_config:
+        raise ValueError("--cluster slurm submits a training run; --export and --print-config run without it")
+    from vla_lie_head.cluster.training import submit_training, wait_for_training
+    from vla_lie_head.training.run_files import check_before_launch
+
+    from .front_end import check_accelerate_config
+
+    cc = cluster_config(args)
+    cfg = _config(args)
+    if args.launch is not None:
+        check_accelerate_config(args.launch)
+    check_before_launch(cfg, args.resume)
+    run_dir = cfg.run_dir.resolve()
+    job = submit_training(cc, job_arguments(argv, build_parser()), run_dir, args.launch)
+    return wait_for_training(job, run_dir, cc.poll_s) if cc.wait else 0
+
+
 def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    if args.cluster == "slurm":
+        return _submit(args, argv)
     if args.launch is not None:
         if args.export or args.print_config:
             raise ValueError("--launch starts a training run; --export and --print-config run without it")

@@ -20,6 +20,7 @@ class ClusterConfig:
     array_parallelism: int = 64  # array tasks running at once
     shards: int | None = None  # evaluation: array tasks (None: one per 50 episodes); fixed once submitted
     nodes: int = 1  # training: nodes, each starting `accelerate launch` with gpus_per_task processes
+    tasks_per_node: int = 1  # training: launchers per node (1; 2 lets one node stand in for two, as the tests do)
     max_requeues: int = 3  # training: how often a preempted job requeues itself
     poll_s: float = 10.0  # how often the waiting command looks at the jobs
     wait: bool = True  # False: submit and return (rerun the same command to collect and resume)
@@ -29,7 +30,7 @@ class ClusterConfig:
     def __post_init__(self) -> None:
         if self.engine not in CLUSTER_ENGINES:
             raise ValueError(f"cluster.engine {self.engine!r}: expected one of {CLUSTER_ENGINES}")
-        for name in ("time_min", "array_parallelism", "nodes"):
+        for name in ("time_min", "array_parallelism", "nodes", "tasks_per_node"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"cluster.{name} must be >= 1, got {getattr(self, name)}")
         if self.gpus_per_task < 0 or self.max_requeues < 0:

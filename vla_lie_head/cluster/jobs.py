@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from .config import ClusterConfig
-from .slurm import JobState, count_states, job_states, make_executor
+from .slurm import JobState, count_states, job_states, make_executor, read_result
 
 OnEnd = Callable[[int, Any, "str | None"], None]
 
@@ -30,7 +30,7 @@ def wait_for(jobs: list[Any], on_end: OnEnd, poll_s: float, label: str, progress
             states = dict(zip(open_ids, job_states([jobs[i] for i in open_ids])))
             for i, s in states.items():
                 if s.state == "finished":
-                    on_end(i, jobs[i].result(), None)
+                    on_end(i, read_result(jobs[i])[1], None)
                 elif s.state == "failed":
                     on_end(i, None, f"{s.detail} (log: {s.log})")
                 else:

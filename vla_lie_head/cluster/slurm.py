@@ -88,12 +88,13 @@ def job_states(jobs: list[Any]) -> list[JobState]:
     out = []
     for job in jobs:
         log = str(job.paths.stderr)
-        if job.paths.result_pickle.exists():
-            try:
-                out.append(JobState(job.job_id, "finished", json.dumps(job.result(), default=str), log))
-            except Exception as err:  # the job raised: submitit stored its traceback
-                last = [ln for ln in str(err).strip().splitlines() if ln.strip()]
-                out.append(JobState(job.job_id, "failed", last[-1] if last else type(err).__name__, log))
+        if job.paths.result_pickle.exists():  # task 0's outcome (submitit's result() waits on sacct)
+            kind, value = read_result(job)
+            if kind == "success":
+                out.append(JobState(job.job_id, "finished", json.dumps(value, default=str), log))
+            else:  # the job raised: submitit stored its traceback
+                last = [ln for ln in str(value).strip().splitlines() if ln.strip()]
+                out.append(JobState(job.job_id, "failed", last[-1] if last else "error", log))
             continue
         state = queued.get(job.job_id)
         if state is None:
@@ -103,6 +104,14 @@ def job_states(jobs: list[Any]) -> list[JobState]:
         else:
             out.append(JobState(job.job_id, "running", state.lower(), log))
     return out
+
+
+def read_result(job: Any) -> tuple[str, Any]:
+    """``("success", value)`` or ``("error", traceback text)`` from task 0's result file."""
+    from submitit.core.utils import pickle_load
+
+    outcome = pickle_load(job.paths.result_pickle)
+    return str(outcome[0]), outcome[1]
 
 
 def count_states(states: list[JobState]) -> str:
