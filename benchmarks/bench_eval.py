@@ -5,7 +5,9 @@ For 1 and 2 workers (``--workers``): simulator steps per second with warm enviro
 per step, the share of wall time spent waiting on the policy, and the projected wall time of a full
 500-episode ``libero_10`` run here and on 16 and 64 cores. The projection assumes one worker per
 core, throughput linear in workers (check the measured 2-vs-1
-ratio), and a policy that keeps up (on a GPU the batched call is cheap).
+ratio), and a policy that keeps up (on a GPU the batched call is cheap). Each run records the thread
+variables its workers started with (``libero_eval/cpu_share.py``: usable cores // workers unless set) and
+the 1-minute load average before and after it: on a shared machine the ratio is only as good as the quiet.
 
   python benchmarks/bench_eval.py --policy zero --workers 1 2 --episodes-per-worker 2 --max-steps 24
   python benchmarks/bench_eval.py --policy runs/lie-seed0/policy --device cuda
@@ -24,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from libero_eval.config import EvalJobConfig  # noqa: E402
+from libero_eval.cpu_share import THREAD_VARS, usable_cores  # noqa: E402
 from libero_eval.evaluate import build_specs  # noqa: E402
 from libero_eval.policies import load_policy  # noqa: E402
 from libero_eval.protocol import NUM_WAIT_STEPS  # noqa: E402
@@ -37,9 +40,12 @@ def _jobs(task: int, trials: range, max_steps: int) -> list[Job]:
     return [Job(s, t) for s, t in specs if s.trial in trials]
 
 
-def measure(policy_spec: str, device: str, workers: int, episodes_per_worker: int, max_steps: int, task: int) -> dict:
+def measure(policy_spec: str, device: str, workers: int, episodes_per_worker: int, max_steps: int, task: int,
+            worker_threads: int | None = None) -> dict:
     lp = load_policy(policy_spec, device)
-    with WorkerPool(RunnerOptions(workers=workers)) as pool:
+    load_before = os.getloadavg()
+    with WorkerPool(RunnerOptions(workers=workers, worker_threads=worker_threads)) as pool:
+        threads = {var: os.environ.get(var, str(pool.threads)) for var in THREAD_VARS}  # what each worker got
         t0 = time.perf_counter()
         pool.run(lp, _jobs(task, range(workers), 1), lambda r: None, progress=False)  # build the environments
         startup = time.perf_counter() - t0
@@ -54,7 +60,8 @@ def measure(policy_spec: str, device: str, workers: int, episodes_per_worker: in
         "reset_s_per_episode": stats.reset_s / max(1, stats.episodes),
         "step_s_per_step_in_worker": stats.step_s / max(1, stats.policy_steps),
         "episode_s_per_worker": stats.wall_s * workers / n,
-        "crashes": stats.crashes,
+        "crashes": stats.crashes, "worker_thread_env": threads,
+        "load_average_1min_before_after": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
     }
 
 
@@ -77,10 +84,14 @@ def main() -> int:
     p.add_argument("--episodes-per-worker", type=int, default=2)
     p.add_argument("--max-steps", type=int, default=24)
     p.add_argument("--task", type=int, default=0)
+    p.add_argument("--worker-threads", type=int, default=None,
+                   help="threads per worker for llvmpipe/OpenMP/BLAS (default: usable cores // workers)")
     p.add_argument("--out", help="also write the JSON here")
     a = p.parse_args()
-    runs = [measure(a.policy, a.device, w, a.episodes_per_worker, a.max_steps, a.task) for w in a.workers]
-    result = {"policy": a.policy, "device": a.device, "cpu_count": os.cpu_count(), "runs": runs}
+    runs = [measure(a.policy, a.device, w, a.episodes_per_worker, a.max_steps, a.task, a.worker_threads)
+            for w in a.workers]
+    result = {"policy": a.policy, "device": a.device, "cpu_count": os.cpu_count(), "usable_cores": usable_cores(),
+              "mujoco_gl": os.environ.get("MUJOCO_GL", "egl (default)"), "runs": runs}
     by_w = {r["workers"]: r for r in runs}
     if 1 in by_w and 2 in by_w:
         result["speedup_2_vs_1"] = by_w[2]["steps_per_s"] / by_w[1]["steps_per_s"]

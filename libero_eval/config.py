@@ -30,6 +30,7 @@ class EvalJobConfig:
     trials_per_task: int = 50
     tasks: list[Any] | None = None  # ids or names; None = all
     workers: int = 2
+    worker_threads: int | None = None  # threads per worker for llvmpipe/OpenMP/BLAS (None: usable cores // workers)
     shard: str | None = None  # "i/n" or "auto" (RANK / WORLD_SIZE)
     max_steps: int | None = None  # override of the suite's limit (smoke runs)
     out: str = "runs/eval"

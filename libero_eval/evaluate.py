@@ -127,7 +127,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     options = RunnerOptions(workers=cfg.workers, resolution=cfg.resolution, gripper_convention=cfg.gripper_convention,
                             proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,
                             batch_wait_s=cfg.batch_wait_s, render_every_step=cfg.render_every_step,
-                            policy_batching=cfg.policy_batching)
+                            policy_batching=cfg.policy_batching, worker_threads=cfg.worker_threads)
     result: dict[str, Any] = {"episodes_file": str(path), "runs": []}
     lock = PathLock(path.with_name(f".{path.name}.lock"), "evaluation output",
                     f" or give another --out (this one writes {path})")

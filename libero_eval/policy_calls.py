@@ -7,7 +7,6 @@ crash of its episode and does not crash the other episodes of the batch.
 from __future__ import annotations
 
 import logging
-import os
 from typing import Any
 
 import numpy as np
@@ -27,7 +26,9 @@ def share_cores_with_workers(workers: int) -> None:
     """
     import torch  # the harness's baselines do not need it; a torch policy has imported it already
 
-    free = max(1, (os.cpu_count() or 1) - workers)
+    from .cpu_share import usable_cores
+
+    free = max(1, usable_cores() - workers)
     if torch.get_num_threads() > free:
         torch.set_num_threads(free)
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any, Callable
 
+from .cpu_share import threads_per_worker, worker_environment
 from .env import EpisodeSpec, ObsRequest
 from .policies import LoadedPolicy
 from .policy_calls import POLICY_BATCHING, predict_chunks, share_cores_with_workers
@@ -51,12 +52,15 @@ class RunnerOptions:
     render_every_step: bool = False  # True: render at every step (slower; the policy's frames are identical)
     batch_wait_s: float = 0.0  # hold a batch up to this long for busy workers to join (slow policies)
     policy_batching: str = "per_sample"  # "per_sample": batch-invariant episodes; "batched": one call
+    worker_threads: int | None = None  # threads per worker for the renderer etc. (None: cores // workers)
 
     def __post_init__(self) -> None:
         if self.policy_batching not in POLICY_BATCHING:
             raise ValueError(f"policy_batching {self.policy_batching!r}: expected one of {POLICY_BATCHING}")
         if self.workers < 1:
             raise ValueError(f"workers: expected >= 1, got {self.workers}")
+        if self.worker_threads is not None and self.worker_threads < 1:
+            raise ValueError(f"worker_threads: expected >= 1 or null, got {self.worker_threads}")
         if self.gripper_convention not in GRIPPER_CONVENTIONS:
             raise ValueError(f"gripper_convention {self.gripper_convention!r}: expected one of {GRIPPER_CONVENTIONS}")
         if self.proprio_rotation not in PROPRIO_ROTATIONS:
@@ -76,13 +80,14 @@ class Job:
 
 
 class _Worker:
-    def __init__(self, ctx: Any, index: int, resolution: int):
+    def __init__(self, ctx: Any, index: int, resolution: int, threads: int):
         self.index = index
         parent, child = ctx.Pipe(duplex=True)
         self.conn = parent
-        self.proc = ctx.Process(target=worker_main, args=(child, resolution), daemon=True,
+        self.proc = ctx.Process(target=worker_main, args=(child, resolution, threads), daemon=True,
                                 name=f"libero-eval-worker-{index}")
-        self.proc.start()
+        with worker_environment(threads):  # its share of the cores for llvmpipe, OpenMP, BLAS (cpu_share.py)
+            self.proc.start()
         child.close()
         self.task: TaskInfo | None = None
         self.job: Job | None = None
@@ -103,7 +108,8 @@ class WorkerPool:
         self.options = options
         share_cores_with_workers(options.workers)
         self._ctx = mp.get_context("spawn")
-        self.workers = [_Worker(self._ctx, i, options.resolution) for i in range(options.workers)]
+        self.threads = threads_per_worker(options.workers, options.worker_threads)
+        self.workers = [_Worker(self._ctx, i, options.resolution, self.threads) for i in range(options.workers)]
         self.stats = RunStats()
 
     @property
@@ -222,7 +228,7 @@ class WorkerPool:
 
     def _restart(self, w: _Worker) -> None:
         w.kill()
-        self.workers[self.workers.index(w)] = _Worker(self._ctx, w.index, self.options.resolution)
+        self.workers[self.workers.index(w)] = _Worker(self._ctx, w.index, self.options.resolution, self.threads)
 
     def _collect(self, timeout: float, pending: dict, run: "_PoolRun") -> None:
         by_conn = {w.conn: w for w in self.workers if not w.conn.closed}

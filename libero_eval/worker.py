@@ -23,10 +23,14 @@ class _Abort(Exception):
     pass
 
 
-def worker_main(conn: Any, resolution: int) -> None:
-    """Entry point of a spawned worker; returns on ``stop`` or when the pipe closes."""
+def worker_main(conn: Any, resolution: int, threads: int = 1) -> None:
+    """Entry point of a spawned worker; returns on ``stop`` or when the pipe closes. ``threads``: its share
+    of the cores (the environment variables of ``cpu_share`` were set when it started; torch's pool here)."""
     import os
+    import sys
 
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
     prepare_process()
     env: TaskEnv | None = None
     conn.send(("ready", os.getpid()))

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
+from pathlib import Path
 from types import FrameType
 
 import torch
@@ -58,6 +60,15 @@ class StopRequest:
             return self.signum
         flag = torch.tensor([self.signum], dtype=torch.int64, device=accelerator.device)
         return int(accelerator.gather(flag).max().item())  # the largest number noted anywhere
+
+    @staticmethod
+    def stopped(signum: int, step: int, checkpoint: Path, logger, say: Callable[[str], None] | None) -> TrainingStopped:
+        """The stop, recorded in the metrics (cut again on resume: it follows the checkpoint) and said."""
+        stopped = TrainingStopped(signum, step, str(checkpoint))
+        logger.log(step, "stopped", {"signal": signum})
+        if say is not None:
+            say(f"[finetune] {stopped}")
+        return stopped
 
     def __enter__(self) -> "StopRequest":
         return self.install()

@@ -10,7 +10,6 @@ per-process batch b sees exactly the global batches of a one-process run with ba
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -24,8 +23,8 @@ from tqdm.auto import tqdm
 
 from vla_lie_head.utils.lock import LockedError, PathLock
 
-from .checkpoint import (TrainingProgress, checkpoint_name, install_checkpoint_hooks, load_first_readable,
-                         save_checkpoint)
+from .checkpoint import (CHECKPOINTS, TrainingProgress, checkpoint_name, install_checkpoint_hooks,
+                         load_first_readable, save_checkpoint)
 from .config import TrainConfig
 from .data_setup import build_datasets, build_loaders
 from .metrics_log import MetricsLogger, truncate_metrics
@@ -44,13 +43,11 @@ from .run_files import (
     write_config,
 )
 from .stop_signals import StopRequest, TrainingStopped
+from .summary import UNITS, summarize  # re-exported: the closing lines of a run
 from .validation import evaluate
 
 __all__ = ["CONFIG_FILE", "LOCK_FILE", "POLICY_DIR", "TrainResult", "TrainingStopped", "make_accelerator",
            "summarize", "train"]
-
-UNITS = ("units: rot_err_deg in degrees; trans_err and action_l1 in raw action units (translation: 1 unit = "
-         "0.05 m in LIBERO's controller); gripper_acc is the fraction of steps with the right gripper sign")
 
 StepCallback = Callable[[int], None]
 
@@ -302,10 +299,9 @@ class _Training:
                 last_saved = self.between_steps(step, last_saved)
                 self.stop_if_asked(step, last_saved)
             self.finish(last_saved)
-        except TrainingStopped:
-            raise
         except BaseException as e:
-            self.logger.log(progress.step, "error", {"error": f"{type(e).__name__}: {e}"})
+            if not isinstance(e, TrainingStopped):
+                self.logger.log(progress.step, "error", {"error": f"{type(e).__name__}: {e}"})
             raise
         finally:
             self.stop.uninstall()
@@ -329,15 +325,11 @@ class _Training:
     def stop_if_asked(self, step: int, last_saved: int) -> None:
         """A signal on any process: every process saves this step (unless just saved) and the run ends."""
         signum = self.stop.agreed(self.acc)
-        if not signum:
-            return
-        if last_saved != step:
-            self.save(step)
-        stopped = TrainingStopped(signum, step, str(self.run_dir / "checkpoints" / checkpoint_name(step)))
-        self.logger.log(step, "stopped", {"signal": signum})
-        if self.main:
-            tqdm.write(f"[finetune] {stopped}")
-        raise stopped
+        if signum:
+            if last_saved != step:
+                self.save(step)
+            raise self.stop.stopped(signum, step, self.run_dir / CHECKPOINTS / checkpoint_name(step), self.logger,
+                                    tqdm.write if self.main else None)
 
     def finish(self, last_saved: int) -> None:
         """The end: a final checkpoint (to extend the run later), validation, then the policy directory."""
@@ -350,17 +342,3 @@ class _Training:
                 self.result.policy_dir, metadata={"training_seed": self.cfg.seed, "training_steps": step})
             self.acc.print(f"[finetune] policy saved to {self.result.policy_dir}")
         self.acc.wait_for_everyone()
-
-
-def summarize(result: TrainResult) -> str:
-    """Two lines comparing the first and the last validation (what ``finetune.py`` prints at the end)."""
-    if not result.val_history:
-        return "no validation was run (empty validation split)"
-    keys = ("val/rot_err_deg", "val/trans_err", "val/gripper_acc", "val/action_l1")
-
-    def line(v: dict[str, float]) -> str:
-        return f"step {int(v['step']):>6}: " + "  ".join(
-            f"{k[4:]}={v[k]:.4f}" for k in keys if k in v and math.isfinite(v[k]))
-
-    first, last = result.first_val, result.last_val
-    return f"validation {line(first)}\nvalidation {line(last)}\n{UNITS}"
