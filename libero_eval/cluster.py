@@ -16,6 +16,7 @@ loses only its episodes in flight. Shards still queued or running from an earlie
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -28,7 +29,7 @@ from vla_lie_head.cluster.slurm import LOG_DIR, JobState, attach, count_states, 
 from vla_lie_head.utils.config import from_dict, to_dict
 from vla_lie_head.utils.lock import PathLock
 
-from .config import EvalJobConfig
+from .config import EvalJobConfig, PolicyEntry
 from .evaluate import build_specs, episodes_path, shard_slice
 from .results import combine_records, is_crash, read_records
 from .suites import select_tasks
@@ -112,13 +113,34 @@ def evaluate_on_cluster(cfg: EvalJobConfig) -> dict[str, Any]:
     lock = PathLock(out / ".episodes.jsonl.lock", "evaluation output",
                     f" or give another --out (this one writes {plan.merged})")
     with lock:
-        jobs = _submit_missing(cfg, plan)
-        if jobs and not cfg.cluster.wait:
-            print(f"[cluster] submitted {len(jobs)} shard(s) of {plan.count}: {', '.join(j.job_id for j in jobs)}; "
-                  f"logs in {out / LOG_DIR}; rerun the same command to collect them", flush=True)
-            return {"episodes_file": str(plan.merged), "runs": [], "submitted": [j.job_id for j in jobs]}
-        states = _watch(cfg, plan, jobs) if jobs else []
+        server = None
+        if cfg.cluster.serve_policy and plan.missing():
+            cfg, server = _served(cfg)
+        try:
+            jobs = _submit_missing(cfg, plan)
+            if jobs and not cfg.cluster.wait:
+                print(f"[cluster] submitted {len(jobs)} shard(s) of {plan.count}: "
+                      f"{', '.join(j.job_id for j in jobs)}; logs in {out / LOG_DIR}; rerun the same command to "
+                      "collect them", flush=True)
+                return {"episodes_file": str(plan.merged), "runs": [], "submitted": [j.job_id for j in jobs]}
+            states = _watch(cfg, plan, jobs) if jobs else []
+        finally:
+            if server is not None:
+                from .cluster_server import stop_server
+
+                stop_server(server)
         return _merge_and_report(cfg, plan, states)
+
+
+def _served(cfg: EvalJobConfig) -> tuple[EvalJobConfig, Any]:
+    """Start the policy-server job; the job's policy becomes its ``ws://`` address."""
+    from .cluster_server import start_server
+
+    if len(cfg.policies) != 1 or cfg.policies[0].path.startswith(("ws://", "wss://")):
+        raise ValueError("cluster.serve_policy serves one policy (a directory or a baseline) per evaluation job")
+    entry = cfg.policies[0]
+    server, address = start_server(cfg.cluster, entry, cfg.device, Path(cfg.out) / LOG_DIR, Path(cfg.out).name)
+    return dataclasses.replace(cfg, policies=[PolicyEntry(path=address)]), server
 
 
 def _state_path(out: Path) -> Path:

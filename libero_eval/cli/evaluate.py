@@ -50,6 +50,8 @@ SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
     "--cpus-per-task": ("cluster.cpus_per_task", None, "with --cluster: CPUs per shard (default: workers + 1)"),
     "--gpus-per-task": ("cluster.gpus_per_task", None, "with --cluster: GPUs per shard (a policy loaded in it)"),
     "--array-parallelism": ("cluster.array_parallelism", None, "with --cluster: shards running at once"),
+    "--serve-gpus": ("cluster.serve_gpus", None, "with --serve-policy: the server job's GPUs (default 1)"),
+    "--serve-partition": ("cluster.serve_partition", None, "with --serve-policy: the server job's partition"),
 }
 
 
@@ -67,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     for flag, (field, nargs, text) in SHORTHANDS.items():
         p.add_argument(flag, dest=field, nargs=nargs, help=f"{text} (= --set {field}=...)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (= --set progress=false)")
+    p.add_argument("--serve-policy", action="store_true",
+                   help="with --cluster: one policy-server job (vla-serve, GPU) for the CPU shards, not a policy per "
+                        "shard (= --set cluster.serve_policy=true)")
     p.add_argument("--no-wait", action="store_true",
                    help="with --cluster: submit and return; the same command again collects (= --set cluster.wait=false)")
     add_set_option(p, "--set worker_timeout_s=1800 --set render_every_step=true")
@@ -94,6 +99,8 @@ def job_overrides(a: argparse.Namespace) -> list[str]:
         out.append("progress=false")
     if a.no_wait:
         out.append("cluster.wait=false")
+    if a.serve_policy:
+        out.append("cluster.serve_policy=true")
     if a.policy:
         if len(a.policy) > 1 and (a.name or a.group or a.training_seed is not None):
             raise ValueError("--name/--group/--training-seed apply to a single --policy; use --config for several")

@@ -19,6 +19,9 @@ class ClusterConfig:
     mem_gb: float | None = None  # None: the partition's default
     array_parallelism: int = 64  # array tasks running at once
     shards: int | None = None  # evaluation: array tasks (None: one per 50 episodes); fixed once submitted
+    serve_policy: bool = False  # evaluation: one policy-server job (GPU) for the CPU shards instead of a policy each
+    serve_gpus: int = 1  # the server job's GPUs
+    serve_partition: str | None = None  # the server job's partition (None: ``partition``)
     nodes: int = 1  # training: nodes, each starting `accelerate launch` with gpus_per_task processes
     tasks_per_node: int = 1  # training: launchers per node (1; 2 lets one node stand in for two, as the tests do)
     max_requeues: int = 3  # training: how often a preempted job requeues itself
@@ -39,6 +42,8 @@ class ClusterConfig:
             raise ValueError(f"cluster.cpus_per_task must be >= 1 or null, got {self.cpus_per_task}")
         if self.shards is not None and self.shards < 1:
             raise ValueError(f"cluster.shards must be >= 1 or null, got {self.shards}")
+        if self.serve_policy and not self.wait:
+            raise ValueError("cluster.serve_policy: the command must wait (it stops the server when the shards end)")
         if self.poll_s <= 0:
             raise ValueError(f"cluster.poll_s must be > 0, got {self.poll_s}")
 
