@@ -33,13 +33,18 @@ JOB_FILE = "job.json"  # <run_dir>/slurm/job.json: the submitted job's id (a rer
 PREEMPT_SIGNAL = "USR1"  # submitit's timeout/preemption signal for these jobs (its default USR2 would kill trainers)
 
 
-def rendezvous(hostnames: list[str], rank: int, tasks: int, procs_per_task: int, port: int) -> list[str]:
-    """``accelerate launch`` options for machine ``rank`` of ``tasks``, ``procs_per_task`` processes each."""
+def rendezvous(hostnames: list[str], rank: int, tasks: int, procs_per_task: int, port: int,
+               with_config: bool = False) -> list[str]:
+    """``accelerate launch`` options for machine ``rank`` of ``tasks``, ``procs_per_task`` processes each
+    (without an accelerate config file, also the two values it would otherwise print a notice about; the
+    trainer sets its mixed precision itself)."""
     total = tasks * procs_per_task
     opts = ["--num_machines", str(tasks), "--machine_rank", str(rank), "--num_processes", str(total),
             "--main_process_ip", hostnames[0], "--main_process_port", str(port), "--rdzv_backend", "static",
-            "--same_network", "--dynamo_backend", "no", "--mixed_precision", "no"]
-    return (["--multi_gpu"] if total > 1 else []) + opts
+            "--same_network"]
+    if not with_config:
+        opts += ["--dynamo_backend", "no", "--mixed_precision", "no"]
+    return (["--multi_gpu"] if total > 1 and not with_config else []) + opts
 
 
 def _ignore_usr1() -> None:  # in the launcher: SIGUSR1 is for the trainers (they set their own handler)
@@ -66,7 +71,8 @@ class TrainingJob:
         cmd = [accelerate_executable(), "launch"]
         if self.accelerate_config:
             cmd += ["--config_file", self.accelerate_config]
-        cmd += rendezvous(list(env.hostnames), env.global_rank, env.num_tasks, self.procs_per_task, port)
+        cmd += rendezvous(list(env.hostnames), env.global_rank, env.num_tasks, self.procs_per_task, port,
+                          with_config=self.accelerate_config is not None)
         cmd += ["-m", MODULE, *self.args, *resume]
         print(f"[cluster] task {env.global_rank}/{env.num_tasks} on {env.hostname}: {' '.join(cmd)}", flush=True)
         noted: list[int] = []
