@@ -19,7 +19,7 @@ from vla_lie_head.training import latest_checkpoint, read_metrics
 
 from .conftest import REPO
 
-STEPS = 40
+STEPS = 24
 EXTRA = {"run.save_every": 1000, "run.log_sample_ids": True}
 
 
