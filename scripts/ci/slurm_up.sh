@@ -34,7 +34,8 @@ if [ ! -s /etc/munge/munge.key ]; then
 fi
 chown munge:munge /etc/munge/munge.key
 chmod 0400 /etc/munge/munge.key
-if ! pgrep -u munge -x munged >/dev/null; then
+alive() { [ -f "$1" ] && kill -0 "$(cat "$1")" 2>/dev/null; }   # a daemon by its pid file (no procps needed)
+if ! alive /run/munge/munged.pid; then
   runuser -u munge -- /usr/sbin/munged --force
 fi
 
@@ -68,8 +69,8 @@ NodeName=$node NodeAddr=127.0.0.1 CPUs=$cpus State=UNKNOWN
 PartitionName=debug Nodes=$node Default=YES MaxTime=INFINITE State=UP
 CONFEOF
 
-pgrep -x slurmctld >/dev/null || slurmctld -c   # -c: a clean start, no jobs kept from an earlier cluster
-pgrep -x slurmd >/dev/null || slurmd -c
+alive "$STATE/slurmctld.pid" || slurmctld -c   # -c: a clean start, no jobs kept from an earlier cluster
+alive "$STATE/slurmd.pid" || slurmd -c
 for _ in $(seq 1 60); do
   if sinfo -h -o %T 2>/dev/null | grep -qx idle; then
     echo "slurm_up: node $node idle ($cpus CPUs, partition debug); state and logs in $STATE"
