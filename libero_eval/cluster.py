@@ -1,9 +1,10 @@
 """An evaluation job as a Slurm job array (``vla-eval ... --cluster slurm``), through ``submitit``.
 
-The job's episode list (policies x suites x tasks x seeds x trials, the order of ``build_specs``) is cut
-into ``cluster.shards`` contiguous shards, exactly as ``--shard i/n`` cuts it. Array task *k* runs the
-ordinary harness on shard *k* with its own worker pool (and its own policy, on its own GPU if it has one)
-and appends to its own ``episodes.shard-k-of-n.jsonl``, each record fsync'ed as it ends. The command waits,
+The job's episodes (policies x suites x tasks x seeds x trials) are cut into shards: every policy's episode
+list (the order of ``build_specs``) into ``cluster.shards`` contiguous slices, exactly as ``--shard i/n`` cuts
+it, so shard *k* is one policy on one slice. Array task *k* runs the ordinary harness on it with its own
+worker pool (and its own copy of the policy, on its own GPU if it has one) and appends to its own
+``episodes.shard-k-of-K.jsonl``, each record fsync'ed as it ends. The command waits,
 shows finished / running / failed / pending shards and the episodes recorded, then merges every shard file
 (and what ``episodes.jsonl`` already held) into ``episodes.jsonl`` and writes the usual summary.
 
@@ -30,7 +31,7 @@ from vla_lie_head.utils.config import from_dict, to_dict
 from vla_lie_head.utils.lock import PathLock
 
 from .config import EvalJobConfig, PolicyEntry
-from .evaluate import build_specs, episodes_path, shard_slice
+from .evaluate import build_specs, shard_slice
 from .results import combine_records, is_crash, read_records
 from .suites import select_tasks
 
@@ -40,67 +41,87 @@ STATE_FILE = "shards.json"
 _SHARD_FILE = re.compile(r"^episodes\.shard-(\d+)-of-(\d+)\.jsonl$")
 
 
-def run_shard(cfg_dict: dict, index: int, count: int) -> dict:
-    """One array task: the harness on shard ``index`` of ``count`` (what a submitit job calls)."""
+def run_shard(cfg_dict: dict, index: int, count: int, per_policy: int) -> dict:
+    """One array task: shard ``index`` of ``count``, i.e. policy ``index // per_policy`` on its episode slice
+    ``index % per_policy`` of ``per_policy`` (what a submitit job calls)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     from .evaluate import evaluate
 
     out = Path(cfg_dict["out"])
-    cfg = from_dict(EvalJobConfig, {**cfg_dict, "shard": f"{index}/{count}", "summary": False, "progress": False,
-                                    "cluster": {}, "known_records": [str(out / "episodes.jsonl")]}, "shard")
+    policy = cfg_dict["policies"][index // per_policy]
+    cfg = from_dict(EvalJobConfig, {**cfg_dict, "policies": [policy], "shard": f"{index % per_policy}/{per_policy}",
+                                    "episodes_file": shard_file_name(index, count), "summary": False,
+                                    "progress": False, "cluster": {},
+                                    "known_records": [str(out / "episodes.jsonl")]}, "shard")
     result = evaluate(cfg)
     return {"shard": index, "episodes_file": result["episodes_file"],
             "ran": sum(r.get("ran", 0) for r in result["runs"]),
             "crashes": sum(r.get("crashes", 0) for r in result["runs"])}
 
 
+def shard_file_name(index: int, count: int) -> str:
+    return f"episodes.shard-{index}-of-{count}.jsonl"
+
+
 def shard_count(cfg: EvalJobConfig, episodes: int, out: Path) -> int:
-    """``cluster.shards`` (default: one per 50 episodes); the count shard files on disk were made with wins,
-    and a different explicit one is refused (its files would not see each other's episodes)."""
+    """Shards per policy: ``cluster.shards`` (default: one per 50 episodes). The count the shard files on disk
+    were made with wins, and a different explicit one is refused (the files would not see each other's)."""
+    policies = len(cfg.policies)
     on_disk = {int(m.group(2)) for p in out.glob("episodes.shard-*-of-*.jsonl") if (m := _SHARD_FILE.match(p.name))}
-    if len(on_disk) > 1:
-        raise ValueError(f"{out} holds shard files of {sorted(on_disk)} shards; merge them first (vla-report "
-                         "--merge-to) or give another --out")
+    if len(on_disk) > 1 or any(n % policies for n in on_disk):
+        raise ValueError(f"{out} holds shard files of {sorted(on_disk)} shards, not made by this job's "
+                         f"{policies} policies; merge them first (vla-report --merge-to) or give another --out")
     wanted = cfg.cluster.shards
     if on_disk:
-        (have,) = on_disk
+        have = next(iter(on_disk)) // policies
         if wanted is not None and wanted != have:
-            raise ValueError(f"{out} was sharded into {have}; rerun with --shards {have} (or another --out)")
+            raise ValueError(f"{out} was sharded into {have} per policy; rerun with --shards {have} (or another --out)")
         return have
     return min(episodes, wanted or max(1, math.ceil(episodes / EPISODES_PER_SHARD)))
 
 
-def _finished_keys(records: list[dict], retry_crashed: bool) -> set[tuple]:
-    """Episode ids (policy left out: it is known only once loaded) with a finished record."""
-    return {(r["eval_seed"], r["suite"], r["task_id"], r["trial"], r["policy_id"])
-            for r in records if not (retry_crashed and is_crash(r))}
-
-
 class ShardPlan:
-    """The shards of one job: which episodes each holds, and how many of them are recorded."""
+    """The shards of one job (policy-major: shard k is policy k // n on its slice k % n of the episode list),
+    which episodes each holds, and how many of them are recorded."""
 
     def __init__(self, cfg: EvalJobConfig):
         self.cfg, self.out = cfg, Path(cfg.out)
         tasks = [t for suite in cfg.suites for t in select_tasks(suite, cfg.tasks)]
         specs = [s for s, _ in build_specs(cfg, tasks)]
-        self.count = shard_count(cfg, len(specs), self.out)
-        self.episodes = [{(s.eval_seed, s.suite, s.task_id, s.trial) for s in shard_slice(specs, k, self.count)}
-                         for k in range(self.count)]
-        self.per_shard = [len(e) * len(cfg.policies) for e in self.episodes]
+        self.per_policy = shard_count(cfg, len(specs), self.out)
+        self.count = self.per_policy * len(cfg.policies)
+        slices = [{(s.eval_seed, s.suite, s.task_id, s.trial) for s in shard_slice(specs, k, self.per_policy)}
+                  for k in range(self.per_policy)]
+        self.episodes = [slices[k % self.per_policy] for k in range(self.count)]
+        self.sources = [_source(cfg.policies[k // self.per_policy].path) for k in range(self.count)]
+        self.per_shard = [len(e) for e in self.episodes]
         self.merged = self.out / "episodes.jsonl"
 
     def shard_file(self, k: int) -> Path:
-        return episodes_path(self.out, (k, self.count))
+        return self.out / shard_file_name(k, self.count)
 
     def recorded(self, k: int, merged: list[dict] | None = None) -> int:
-        """Finished episodes of shard ``k`` in its own file and in the merged file."""
-        records = read_records(self.shard_file(k)) + (merged if merged is not None else read_records(self.merged))
-        keys = _finished_keys(records, self.cfg.retry_crashed)
-        return sum(1 for key in keys if key[:4] in self.episodes[k])
+        """Finished episodes of shard ``k``: in its own file (one policy), and in the merged file those of its
+        policy (by the path the records name as their source)."""
+        merged = read_records(self.merged) if merged is None else merged
+        keys = _finished(read_records(self.shard_file(k)), self.cfg.retry_crashed)
+        keys |= _finished([r for r in merged if r.get("policy_source") == self.sources[k]], self.cfg.retry_crashed)
+        return len(keys & self.episodes[k])
 
     def missing(self) -> list[int]:
         merged = read_records(self.merged)
         return [k for k in range(self.count) if self.recorded(k, merged) < self.per_shard[k]]
+
+
+def _source(path: str) -> str:
+    """A policy's ``policy_source`` as its records carry it (``load_policy``)."""
+    return path if path.startswith(("ws://", "wss://", "oft:")) or path in ("random", "zero", "scripted") \
+        else str(Path(path))
+
+
+def _finished(records: list[dict], retry_crashed: bool) -> set[tuple]:
+    return {(r["eval_seed"], r["suite"], r["task_id"], r["trial"])
+            for r in records if not (retry_crashed and is_crash(r))}
 
 
 def evaluate_on_cluster(cfg: EvalJobConfig) -> dict[str, Any]:
@@ -165,7 +186,8 @@ def _submit_missing(cfg: EvalJobConfig, plan: ShardPlan) -> list[Any]:
         cpus = cfg.workers + 1  # the workers and the policy's process
         ex = make_executor(cfg.cluster, folder, f"vla-eval-{plan.out.name}", cpus_per_task=cpus)
         cfg_dict = {**to_dict(cfg), "cluster": {}}
-        submitted = ex.map_array(run_shard, [cfg_dict] * len(new), new, [plan.count] * len(new))
+        submitted = ex.map_array(run_shard, [cfg_dict] * len(new), new, [plan.count] * len(new),
+                                 [plan.per_policy] * len(new))
         jobs.update(zip(new, submitted))
         saved_jobs = {**saved.get("jobs", {}), **{str(k): j.job_id for k, j in zip(new, submitted)}}
         folder.mkdir(parents=True, exist_ok=True)

@@ -46,6 +46,7 @@ class EvalJobConfig:
     retry_crashed: bool = True  # rerun episodes recorded as crashes
     progress: bool = True
     summary: bool = True
+    episodes_file: str | None = None  # the records' file name in ``out`` (None: by shard; a cluster shard names its own)
     known_records: list[str] = field(default_factory=list)  # more episode files whose finished episodes count as done
     cluster: ClusterConfig = field(default_factory=ClusterConfig)  # engine slurm: shards as a job array (cluster.py)
 

@@ -122,7 +122,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     all_specs = shard_slice(build_specs(cfg, tasks), *shard)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = episodes_path(out, shard)
+    path = out / cfg.episodes_file if cfg.episodes_file else episodes_path(out, shard)
     first_n, pairs = parse_video_selection(cfg.video_episodes)
     options = RunnerOptions(workers=cfg.workers, resolution=cfg.resolution, gripper_convention=cfg.gripper_convention,
                             proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,

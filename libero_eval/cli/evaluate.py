@@ -44,7 +44,7 @@ SHORTHANDS: dict[str, tuple[str, str | None, str]] = {
                           "not reproducible)"),
     # on a Slurm cluster (libero_eval/cluster.py): the shards as one job array through submitit
     "--cluster": ("cluster.engine", None, "slurm: run the job as a Slurm job array of shards (none: here)"),
-    "--shards": ("cluster.shards", None, "with --cluster: array tasks (default: one per 50 episodes)"),
+    "--shards": ("cluster.shards", None, "with --cluster: shards per policy (default: one per 50 episodes)"),
     "--partition": ("cluster.partition", None, "with --cluster: the Slurm partition"),
     "--time-min": ("cluster.time_min", None, "with --cluster: each shard's time limit in minutes"),
     "--cpus-per-task": ("cluster.cpus_per_task", None, "with --cluster: CPUs per shard (default: workers + 1)"),

@@ -45,3 +45,33 @@ def test_the_experiment_runs_only_the_study_on_slurm():
         load_experiment_config("configs/experiment_vla.yaml", ["cluster.engine=slurm"])
     assert load_experiment_config("configs/experiment_cpu.yaml", ["cluster.engine=slurm"]).cluster == \
         ClusterConfig(engine="slurm")
+
+
+def test_the_shards_are_policy_major_slices_and_count_records_from_both_files(tmp_path):
+    pytest.importorskip("libero.libero")
+    import json
+
+    from libero_eval.cluster import ShardPlan
+
+    cfg = load_job_config(None, {"policies": ["random", "zero"], "tasks": [0, 1], "trials_per_task": 3,
+                                 "out": str(tmp_path), "cluster": {"engine": "slurm", "shards": 2}})
+    plan = ShardPlan(cfg)
+    assert plan.count == 4 and plan.per_shard == [3, 3, 3, 3] and plan.sources == ["random"] * 2 + ["zero"] * 2
+    assert plan.episodes[0] == plan.episodes[2] and not plan.episodes[0] & plan.episodes[1]  # a policy's slices
+    assert plan.missing() == [0, 1, 2, 3]
+
+    def rec(policy, key, error=None):
+        seed, suite, task, trial = key
+        return {"policy_id": policy, "policy_source": policy, "eval_seed": seed, "suite": suite, "task_id": task,
+                "trial": trial, "error": error, "success": None if error else False}
+
+    (tmp_path / "episodes.shard-3-of-4.jsonl").write_text(
+        "".join(json.dumps(rec("zero", k)) + "\n" for k in plan.episodes[3]))
+    first, *rest = sorted(plan.episodes[0])
+    (tmp_path / "episodes.jsonl").write_text(  # an earlier local run: random's episodes of shard 0, one a crash
+        json.dumps(rec("random", first, error="worker failed")) + "\n"
+        + "".join(json.dumps(rec("random", k)) + "\n" for k in rest))
+    assert plan.missing() == [0, 1, 2] and plan.recorded(0) == 2  # the crash is run again
+    with pytest.raises(ValueError, match="sharded into 2 per policy; rerun with --shards 2"):
+        ShardPlan(load_job_config(None, {**{"policies": ["random", "zero"], "tasks": [0, 1], "trials_per_task": 3},
+                                         "out": str(tmp_path), "cluster": {"engine": "slurm", "shards": 3}}))

@@ -18,7 +18,7 @@ class ClusterConfig:
     gpus_per_task: int = 0  # GPUs per array task (evaluation, study) or per node (training: --gpus-per-node)
     mem_gb: float | None = None  # None: the partition's default
     array_parallelism: int = 64  # array tasks running at once
-    shards: int | None = None  # evaluation: array tasks (None: one per 50 episodes); fixed once submitted
+    shards: int | None = None  # evaluation: shards per policy (None: one per 50 episodes); fixed once submitted
     serve_policy: bool = False  # evaluation: one policy-server job (GPU) for the CPU shards instead of a policy each
     serve_gpus: int = 1  # the server job's GPUs
     serve_partition: str | None = None  # the server job's partition (None: ``partition``)
