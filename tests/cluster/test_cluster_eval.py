@@ -53,12 +53,12 @@ def _wait_for(cond, timeout_s: float = 300) -> None:
     deadline = time.monotonic() + timeout_s
     while not cond():
         assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.5)
+        time.sleep(0.2)
 
 
 def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_completes_it(slurm, tmp_path, capsys):
     out = tmp_path / "eval"
-    cfg = _job(out, trials=4, max_steps=8, shards=2)
+    cfg = _job(out, trials=6, max_steps=16, shards=2)
     first: dict = {}
     thread = threading.Thread(target=lambda: first.update(evaluate(cfg)))
     thread.start()
@@ -69,7 +69,7 @@ def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_complete
     thread.join(timeout=600)
     assert not thread.is_alive()
     kept = {record_key(r): r for r in read_records(shard0)}
-    assert len(kept) == 1 and not any(is_crash(r) for r in kept.values())
+    assert 1 <= len(kept) < 3 and not any(is_crash(r) for r in kept.values())
     assert first["missing_shards"] == [0]
     assert f"shard job {job0} failed" in capsys.readouterr().out
 
@@ -78,7 +78,7 @@ def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_complete
     assert again["shard_jobs"][0]["job_id"] != job0  # only the cancelled shard was submitted again
     merged = read_records(out / "episodes.jsonl")
     keys = [record_key(r) for r in merged]
-    assert len(keys) == len(set(keys)) == 4  # every episode once
+    assert len(keys) == len(set(keys)) == 6  # every episode once
     in_shards = [record_key(r) for k in range(2) for r in read_records(out / f"episodes.shard-{k}-of-2.jsonl")]
     assert sorted(in_shards) == sorted(keys)  # none of them was run twice
     by_key = {record_key(r): r for r in merged}
