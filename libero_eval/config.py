@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vla_lie_head.contract import GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
+from vla_lie_head.cluster.config import ClusterConfig
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
 from .results import CRASH_MODES
@@ -30,6 +31,7 @@ class EvalJobConfig:
     trials_per_task: int = 50
     tasks: list[Any] | None = None  # ids or names; None = all
     workers: int = 2
+    worker_threads: int | None = None  # threads per worker for llvmpipe/OpenMP/BLAS (None: usable cores // workers)
     shard: str | None = None  # "i/n" or "auto" (RANK / WORLD_SIZE)
     max_steps: int | None = None  # override of the suite's limit (smoke runs)
     out: str = "runs/eval"
@@ -46,6 +48,9 @@ class EvalJobConfig:
     crashes: str = "failure"  # in rates: a crash is a failure (OpenVLA-OFT's rule) or "exclude"d; counted either way
     progress: bool = True
     summary: bool = True
+    episodes_file: str | None = None  # the records' file name in ``out`` (None: by shard; a cluster shard names its own)
+    known_records: list[str] = field(default_factory=list)  # more episode files whose finished episodes count as done
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)  # engine slurm: shards as a job array (cluster.py)
 
     def __post_init__(self) -> None:
         if not self.suites:
@@ -71,7 +76,8 @@ class EvalJobConfig:
                              f"(--gripper-convention oft), got {self.gripper_convention!r}")
         self.seeds = [int(s) for s in self.seeds]
         self.video_episodes = [str(v) for v in self.video_episodes]
-
+        if self.cluster.on_slurm and self.shard not in (None, ""):
+            raise ValueError(f"shard {self.shard!r}: --cluster slurm makes the shards itself; drop --shard")
 
     @property
     def suites(self) -> list[str]:

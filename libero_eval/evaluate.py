@@ -13,7 +13,7 @@ from .config import EvalJobConfig
 from .env import EpisodeSpec
 from .identity import check_resume, check_unique_ids, job_identity
 from .policies import LoadedPolicy, check_gripper_convention, load_policy, local_identity
-from .results import EpisodeWriter, is_crash, latest_by_key, record_key
+from .results import EpisodeWriter, is_crash, latest_by_key, read_records, record_key
 from .runner import Job, RunnerOptions, WorkerPool
 from .suites import TaskInfo, max_steps_for, select_tasks, split_suite
 
@@ -123,7 +123,12 @@ def _check_before_running(cfg: EvalJobConfig, path: Path, existing: list[dict[st
 
 
 def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
-    """Run (or resume) every policy of ``cfg``; returns paths and run statistics."""
+    """Run (or resume) every policy of ``cfg``; returns paths and run statistics (``cluster.engine: slurm``:
+    as a job array, ``cluster.evaluate_on_cluster``)."""
+    if cfg.cluster.on_slurm:
+        from .cluster import evaluate_on_cluster
+
+        return evaluate_on_cluster(cfg)
     if not cfg.policies:
         raise ValueError("no policy to evaluate: give --policy DIR|random|zero or a config with 'policies'")
     shard = parse_shard(cfg.shard)
@@ -131,19 +136,20 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     all_specs = shard_slice(build_specs(cfg, tasks), *shard)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = episodes_path(out, shard)
+    path = out / cfg.episodes_file if cfg.episodes_file else episodes_path(out, shard)
     first_n, pairs = parse_video_selection(cfg.video_episodes)
     options = RunnerOptions(workers=cfg.workers, resolution=cfg.resolution, gripper_convention=cfg.gripper_convention,
                             proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,
                             batch_wait_s=cfg.batch_wait_s, render_every_step=cfg.render_every_step,
-                            policy_batching=cfg.policy_batching)
+                            policy_batching=cfg.policy_batching, worker_threads=cfg.worker_threads)
     result: dict[str, Any] = {"episodes_file": str(path), "runs": [], "crashes": cfg.crashes}
     lock = PathLock(path.with_name(f".{path.name}.lock"), "evaluation output",
                     f" or give another --out (this one writes {path})")
     max_steps = {suite: cfg.max_steps or max_steps_for(suite) for suite in cfg.suites}
     with lock, EpisodeWriter(path) as writer:
         _check_before_running(cfg, path, writer.existing, options, max_steps)
-        done = latest_by_key(writer.existing)
+        known = [r for f in cfg.known_records for r in read_records(f)]  # e.g. a cluster job's merged file
+        done = latest_by_key(known + writer.existing)
         pool: WorkerPool | None = None
         loaded: list[tuple[str, str]] = []
         try:

@@ -12,6 +12,8 @@ Examples:
       --set run.run_name=lie-seed7-2proc                            # the same under plain accelerate launch
   accelerate launch --config_file configs/accelerate/ddp.yaml scripts/finetune.py \\
       --config configs/libero_long_lie.yaml                         # OFT's LIBERO-Long recipe on 8 GPUs
+  vla-finetune --cluster slurm --nodes 2 --gpus-per-node 8 --partition gpu --time-min 1440 \\
+      --config configs/libero_long_lie.yaml                         # the same on 2 Slurm nodes; requeues on preemption
 
 LeRobot's names work too, as aliases: --steps N (optim.max_steps), --output_dir DIR (the run directory),
 --batch_size N (optim.batch_size), --save_freq N (run.save_every), --optimizer.lr X (optim.lr), --seed N.
@@ -33,6 +35,7 @@ from pathlib import Path
 
 from vla_lie_head.utils.config import flag_override
 
+from .cluster_flags import add_cluster_options, cluster_config, job_arguments
 from .common import add_set_option, error_text, is_first_process
 from .front_end import launch
 from .launch import end_launch_quietly
@@ -51,6 +54,13 @@ def expected_errors() -> tuple[type[BaseException], ...]:
     from vla_lie_head.training.checkpoint import CheckpointError
 
     return (FileExistsError, FileNotFoundError, KeyError, ValueError, CheckpointError)
+
+
+def stopped_by_signal() -> type[BaseException]:
+    """The trainer's stop on SIGTERM / SIGUSR1 (imported late, as the training code brings torch)."""
+    from vla_lie_head.training.stop_signals import TrainingStopped
+
+    return TrainingStopped
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "launch --config_file CONFIG` (e.g. configs/accelerate/cpu_2proc.yaml); a refusal is one "
                         "line and no launcher starts")
     p.add_argument("overrides_pos", nargs="*", metavar="KEY=VALUE", help="config overrides")
+    add_cluster_options(p)
     return p
 
 
@@ -106,7 +117,28 @@ def _config(args: argparse.Namespace):
     return build_train_config(args.config, head=head, overrides=overrides_of(args))
 
 
+def _submit(args: argparse.Namespace, argv: list[str]) -> int:
+    """``--cluster slurm``: the checks ``--launch`` runs, then one Slurm job; follow it unless ``--no-wait``."""
+    if args.export or args.print_config:
+        raise ValueError("--cluster slurm submits a training run; --export and --print-config run without it")
+    from vla_lie_head.cluster.training import submit_training, wait_for_training
+    from vla_lie_head.training.run_files import check_before_launch
+
+    from .front_end import check_accelerate_config
+
+    cc = cluster_config(args)
+    cfg = _config(args)
+    if args.launch is not None:
+        check_accelerate_config(args.launch)
+    check_before_launch(cfg, args.resume)
+    run_dir = cfg.run_dir.resolve()
+    job = submit_training(cc, job_arguments(argv, build_parser()), run_dir, args.launch)
+    return wait_for_training(job, run_dir, cc.poll_s) if cc.wait else 0
+
+
 def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    if args.cluster == "slurm":
+        return _submit(args, argv)
     if args.launch is not None:
         if args.export or args.print_config:
             raise ValueError("--launch starts a training run; --export and --print-config run without it")
@@ -133,9 +165,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Configuration and input problems: one line and exit 2 (the run directory untouched); a diverged
-    loss: one line and exit 1. In a multi-process launch every rank meets the same refusal; rank 0 says
-    it, and a launch ends without the launcher's traceback (``launch.end_launch_quietly``). With
-    ``--launch`` the refusals are met here, before any launcher (``front_end``)."""
+    loss: one line and exit 1; SIGTERM / SIGUSR1: a checkpoint of the last step, then exit 128 + signal.
+    In a multi-process launch every rank meets the same refusal; rank 0 says it, and a launch ends without
+    the launcher's traceback (``launch.end_launch_quietly``). With ``--launch`` the refusals are met here,
+    before any launcher (``front_end``)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
     try:
@@ -145,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"finetune: error: {error_text(err)}", file=sys.stderr)
         end_launch_quietly(2)
         return 2
+    except stopped_by_signal() as stop:  # SIGTERM / SIGUSR1: the checkpoint is written (the trainer said so)
+        end_launch_quietly(stop.exit_code)
+        return stop.exit_code
     except FloatingPointError as err:  # the training diverged
         print(f"finetune: error: {error_text(err)}", file=sys.stderr)
         end_launch_quietly(1)
