@@ -122,6 +122,30 @@ def _check_before_running(cfg: EvalJobConfig, path: Path, existing: list[dict[st
     check_unique_ids(labelled)
 
 
+def runner_options(cfg: EvalJobConfig) -> RunnerOptions:
+    return RunnerOptions(workers=cfg.workers, resolution=cfg.resolution, gripper_convention=cfg.gripper_convention,
+                         proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,
+                         batch_wait_s=cfg.batch_wait_s, render_every_step=cfg.render_every_step,
+                         policy_batching=cfg.policy_batching, worker_threads=cfg.worker_threads)
+
+
+def _load_checked(cfg: EvalJobConfig, entry, tasks: list[TaskInfo], loaded: list[tuple[str, str]],
+                  resume: tuple) -> LoadedPolicy:
+    """Load one policy and refuse it before any episode if its id, identity, gripper convention or tasks disagree
+    with the job (``resume``: the episode file, its records, the runner options, the step limits)."""
+    path, existing, options, max_steps = resume
+    lp: LoadedPolicy = load_policy(entry.path, cfg.device, entry.name, entry.group, entry.training_seed)
+    loaded.append((lp.policy_id, entry.path))
+    check_unique_ids(loaded)  # a served policy's id is known only now
+    check_resume(path, lp.policy_id, existing, job_identity(lp.fingerprint, options), max_steps)
+    check_gripper_convention(lp.policy, cfg.gripper_convention, lp.policy_id)
+    check_tasks = getattr(lp.policy, "check_tasks", None)
+    if check_tasks is not None:  # a policy that knows only some tasks refuses the others up front
+        check_tasks([t.name for t in tasks])
+    _warn_if_other_dataset(lp, cfg.suites)
+    return lp
+
+
 def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     """Run (or resume) every policy of ``cfg``; returns paths and run statistics (``cluster.engine: slurm``:
     as a job array, ``cluster.evaluate_on_cluster``)."""
@@ -138,10 +162,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     path = out / cfg.episodes_file if cfg.episodes_file else episodes_path(out, shard)
     first_n, pairs = parse_video_selection(cfg.video_episodes)
-    options = RunnerOptions(workers=cfg.workers, resolution=cfg.resolution, gripper_convention=cfg.gripper_convention,
-                            proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,
-                            batch_wait_s=cfg.batch_wait_s, render_every_step=cfg.render_every_step,
-                            policy_batching=cfg.policy_batching, worker_threads=cfg.worker_threads)
+    options = runner_options(cfg)
     result: dict[str, Any] = {"episodes_file": str(path), "runs": [], "crashes": cfg.crashes}
     lock = PathLock(path.with_name(f".{path.name}.lock"), "evaluation output",
                     f" or give another --out (this one writes {path})")
@@ -154,15 +175,7 @@ def evaluate(cfg: EvalJobConfig) -> dict[str, Any]:
         loaded: list[tuple[str, str]] = []
         try:
             for entry in cfg.policies:
-                lp: LoadedPolicy = load_policy(entry.path, cfg.device, entry.name, entry.group, entry.training_seed)
-                loaded.append((lp.policy_id, entry.path))
-                check_unique_ids(loaded)  # a served policy's id is known only now
-                check_resume(path, lp.policy_id, writer.existing, job_identity(lp.fingerprint, options), max_steps)
-                check_gripper_convention(lp.policy, cfg.gripper_convention, lp.policy_id)
-                check_tasks = getattr(lp.policy, "check_tasks", None)
-                if check_tasks is not None:  # a policy that knows only some tasks refuses the others up front
-                    check_tasks([t.name for t in tasks])
-                _warn_if_other_dataset(lp, cfg.suites)
+                lp = _load_checked(cfg, entry, tasks, loaded, (path, writer.existing, options, max_steps))
                 jobs = _jobs_to_run(cfg, lp, all_specs, done, out, (first_n, pairs))
                 skipped = len(all_specs) - len(jobs)
                 log.info("policy %s: %d episodes to run, %d already recorded (%s)", lp.policy_id, len(jobs), skipped, path)
