@@ -63,7 +63,9 @@ def test_a_scripted_episode_succeeds_without_rendering_a_frame():
 def test_cli_refuses_a_task_without_a_plan_and_keeps_the_records(tmp_path):
     out = tmp_path / "eval"
     out.mkdir()
-    line = json.dumps({"policy_id": "scripted", "eval_seed": 0, "suite": SUITE, "task_id": 0, "trial": 0,
+    # another policy's record (one of the scripted policy's own, without today's identity fields, would be
+    # refused first as a record of an older harness: libero_eval/identity.py)
+    line = json.dumps({"policy_id": "zero", "eval_seed": 0, "suite": SUITE, "task_id": 0, "trial": 0,
                        "success": True, "error": None, "steps": 130}) + "\n"
     (out / "episodes.jsonl").write_text(line)
     r = subprocess.run([sys.executable, str(ROOT / "scripts/eval_libero.py"), "--policy", "scripted", "--suite", SUITE,
