@@ -58,7 +58,9 @@ def _wait_for(cond, timeout_s: float = 300) -> None:
 
 def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_completes_it(slurm, tmp_path, capsys):
     out = tmp_path / "eval"
-    cfg = _job(out, trials=6, max_steps=16, shards=2)
+    # submitit's jobs bypass SIGTERM, so a cancelled shard runs on until Slurm's SIGKILL, KillWait (5 s on the CI
+    # cluster) later: 4 episodes per shard keep one from finishing in that grace
+    cfg = _job(out, trials=8, max_steps=16, shards=2)
     first: dict = {}
     thread = threading.Thread(target=lambda: first.update(evaluate(cfg)))
     thread.start()
@@ -69,7 +71,7 @@ def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_complete
     thread.join(timeout=600)
     assert not thread.is_alive()
     kept = {record_key(r): r for r in read_records(shard0)}
-    assert 1 <= len(kept) < 3 and not any(is_crash(r) for r in kept.values())
+    assert 1 <= len(kept) < 4 and not any(is_crash(r) for r in kept.values())
     assert first["missing_shards"] == [0]
     assert f"shard job {job0} failed" in capsys.readouterr().out
 
@@ -78,7 +80,7 @@ def test_a_cancelled_shard_loses_only_its_episode_in_flight_and_a_rerun_complete
     assert again["shard_jobs"][0]["job_id"] != job0  # only the cancelled shard was submitted again
     merged = read_records(out / "episodes.jsonl")
     keys = [record_key(r) for r in merged]
-    assert len(keys) == len(set(keys)) == 6  # every episode once
+    assert len(keys) == len(set(keys)) == 8  # every episode once
     in_shards = [record_key(r) for k in range(2) for r in read_records(out / f"episodes.shard-{k}-of-2.jsonl")]
     assert sorted(in_shards) == sorted(keys)  # none of them was run twice
     by_key = {record_key(r): r for r in merged}

@@ -91,4 +91,6 @@ def test_default_experiment_is_the_geometry_study_and_dry_runs():
     proc = subprocess.run([sys.executable, "scripts/run_experiment.py", "--dry-run"], cwd=ROOT, capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "geometry study" in proc.stdout and "90 runs" in proc.stdout and "chunk/rot6d-seed4" in proc.stdout
+    # 3 tasks x 6 heads x 5 seeds + the ablation's 24 (configs/study.yaml)
+    assert "geometry study" in proc.stdout and "114 runs" in proc.stdout and "chunk/rot6d-seed4" in proc.stdout
+    assert "keypose/lie-principal_log-state-seed0" in proc.stdout
