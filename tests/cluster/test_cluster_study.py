@@ -37,7 +37,9 @@ def test_a_quick_study_through_slurm_reports_the_numbers_of_a_local_one(slurm, t
     cc = ClusterConfig(engine="slurm", poll_s=1.0, time_min=20)
     out = run_study(cfg, quick=True, progress=said.append,
                     executor=slurm_executor(cc, tmp_path / "slurm" / "logs", "vla-study", say=said.append))
-    assert any("submitted array" in m and "(4 tasks)" in m for m in said), said
+    # configs/study.yaml trains the seeds of one task x head together: one array task per (task, head)
+    tasks = 2 if cfg.train.ensemble_seeds else 4
+    assert any("submitted array" in m and f"({tasks} tasks)" in m for m in said), said
     assert sum(": ok" in m for m in said) == 4
     assert all(j.done() for j in make_jobs(cfg, quick=True)[0])
     assert _numbers(out) == _numbers(local)
