@@ -11,7 +11,7 @@ import torch
 from vla_lie_head.geometry import build_geometry
 from vla_lie_head.heads.samplers import sample
 from vla_lie_head.heads.schedules import build_schedule
-from vla_lie_head.study.floors import empirical_denoiser, median_floor, noise_log_jacobian, relative_noise
+from vla_lie_head.study.floors import empirical_denoiser, median_floor, noise_log_jacobian
 
 
 @pytest.mark.parametrize("name", ["lie", "so3xr3", "euclidean", "rotmat9"])
@@ -34,7 +34,7 @@ def test_the_density_jacobian_is_the_noise_maps_own(name: str, angle: float) -> 
     x_t = geo.perturb(x0, z, s)
     expected = d * math.log(s) + noise_log_jacobian(geo, s * z) - noise_log_jacobian(geo, x_t)
     assert float(log_det) == pytest.approx(float(expected), abs=1e-8)
-    assert torch.allclose(relative_noise(geo, x0, x_t), s * z, atol=1e-10)   # the map run backwards
+    assert torch.allclose(geo.relative(x0, x_t), s * z, atol=1e-10)   # the map run backwards
 
 
 def test_a_large_gaussian_bank_gives_the_closed_form_posterior_mean() -> None:

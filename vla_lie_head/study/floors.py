@@ -8,7 +8,7 @@ its own floor, and settings that favour one geometry show up as floors that diff
 The denoiser is *empirical-exact*: per observation a bank of M exact truth samples ``x0_j`` (in the
 geometry's state coordinates) stands for the truth, and for the noisy state ``x_t`` at level ``s``
 
-    z_j = log(exp(x0_j)^-1 exp(x_t)) / s    (the geometry's own map run backwards: ``_move(-x0_j, x_t)``;
+    z_j = log(exp(x0_j)^-1 exp(x_t)) / s    (the geometry's own map run backwards: ``geometry.relative``;
                                               ``(x_t - x0_j) / s`` for the flat geometries)
     r_j ∝ N(z_j; 0, I) / |det d x_t / d z|(z_j),        z_hat = sum_j r_j z_j.
 
@@ -53,11 +53,6 @@ def noise_log_jacobian(geometry: ActionGeometry, rel: torch.Tensor) -> torch.Ten
     return torch.zeros(rel.shape[:-1], dtype=rel.dtype, device=rel.device)
 
 
-def relative_noise(geometry: ActionGeometry, x0: torch.Tensor, x_t: torch.Tensor) -> torch.Tensor:
-    """``s z`` that the geometry's noising takes from ``x0`` to ``x_t`` (broadcasting): ``geometry.relative``."""
-    return geometry.relative(x0, x_t)
-
-
 def empirical_denoiser(geometry: ActionGeometry, schedule: NoiseSchedule, bank: torch.Tensor, repeats: int,
                        block: int = 16) -> Denoiser:
     """``(x_t (B, H, D), t (B,)) -> E[z | x_t]`` for ``B = N * repeats`` (scene-major) from ``bank (N, M, H, D)``.
@@ -75,7 +70,7 @@ def empirical_denoiser(geometry: ActionGeometry, schedule: NoiseSchedule, bank: 
         for i in range(0, x.shape[0], block):
             rows = slice(i, i + block)
             scene = torch.arange(x.shape[0])[rows] // repeats
-            rel = relative_noise(geometry, bank[scene], x[rows, None])              # (b, M, H, D)
+            rel = geometry.relative(bank[scene], x[rows, None])              # (b, M, H, D)
             s_b = s[rows, None, None, None]
             z = rel / s_b
             log_p = (-0.5 * (z**2).sum(-1) - noise_log_jacobian(geometry, rel)).sum(-1)   # (b, M)
@@ -111,4 +106,4 @@ def median_floor(bank_actions: np.ndarray, m: int) -> np.ndarray:
     return np.repeat(med, m, axis=1)
 
 
-__all__ = ["empirical_denoiser", "floor_samples", "median_floor", "noise_log_jacobian", "relative_noise"]
+__all__ = ["empirical_denoiser", "floor_samples", "median_floor", "noise_log_jacobian"]

@@ -286,20 +286,26 @@ class FloorCache:
             tmp.replace(self.path)
 
 
+def untrained_policy(cfg: StudyConfig, train: TrainConfig, seed: int, task, head: str):
+    """(the policy ``train_run`` builds for ``seed`` before its first step, its training targets): the sampler
+    settings, statistics and prior bank a floor or the exact row must share with that run."""
+    rng = np.random.default_rng(seed)  # the pool and training targets of train_run
+    pool = task.draw_scenes(train.pool_scenes, rng)
+    actions = task.sample_truth(pool, 1, rng)[:, 0]
+    policy = StatePolicy(task, head, pool.obs, actions.astype(np.float32), train.encoder, head_settings(cfg, task.name))
+    return policy, actions
+
+
 def _floor_metrics(cfg: StudyConfig, quick: bool, task, test, head: str, progress) -> dict:
     """A head's floor on ``task``: its sampler settings as seed 0's run has them (statistics, sigma rule, prior
     bank), with the empirical-exact denoiser on ``floor_bank`` truth samples per test observation."""
     train, ev, seeds, _ = effective_configs(cfg, quick)
     t0 = time.perf_counter()
-    rng = np.random.default_rng(seeds[0])  # the pool and training targets of train_run
-    pool = task.draw_scenes(train.pool_scenes, rng)
-    actions = task.sample_truth(pool, 1, rng)[:, 0]
     bank = task.sample_truth(test.scenes, cfg.floor_bank, np.random.default_rng(TEST_SEED + 77))
     if head == "l1":
         res = sample_metrics(task, test, median_floor(bank, ev.num_samples))
     else:
-        policy = StatePolicy(task, head, pool.obs, actions.astype(np.float32), train.encoder,
-                             head_settings(cfg, task.name))
+        policy, _ = untrained_policy(cfg, train, seeds[0], task, head)
         sh = policy.head
         prior = {"data": {"prior_mean": sh.twist_mean, "prior_std": sh.twist_std},
                  "marginal": {"prior_bank": getattr(sh, "prior_bank", None)}}.get(sh.cfg.prior, {})
@@ -317,11 +323,7 @@ def _floor_metrics(cfg: StudyConfig, quick: bool, task, test, head: str, progres
 def _exact_sampler_metrics(cfg: StudyConfig, task: DeltaTask, test, train: TrainConfig, ev: EvalConfig) -> dict:
     """The euclidean head's sampler settings as seed 0's run has them (sigma rule, prior) with delta's closed-form
     denoiser: a check of the empirical-exact floor of the same geometry."""
-    rng = np.random.default_rng(cfg.seeds[0] if cfg.seeds else 0)  # the pool and statistics of train_run
-    pool = task.draw_scenes(train.pool_scenes, rng)
-    actions = task.sample_truth(pool, 1, rng)[:, 0]
-    policy = StatePolicy(task, "euclidean", pool.obs, actions.astype(np.float32), train.encoder,
-                         head_settings(cfg, task.name))
+    policy, actions = untrained_policy(cfg, train, cfg.seeds[0], task, "euclidean")
     sh = policy.head
     prior = {"prior_bank": sh.prior_bank} if sh.cfg.prior == "marginal" else (
         {"prior_actions": actions} if sh.cfg.prior == "data" else {})
