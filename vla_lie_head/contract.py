@@ -20,6 +20,9 @@ ACTION_DIM = 7
 # The proprio vector, in order: eef position, eef axis-angle (robosuite's quat2axisangle), gripper qpos.
 PROPRIO_LAYOUT: tuple[tuple[str, int], ...] = (("eef_pos", 3), ("eef_axis_angle", 3), ("gripper_qpos", 2))
 PROPRIO_DIM = sum(n for _, n in PROPRIO_LAYOUT)
+# The privileged-state condition appends, per object, its position and two rotation-matrix columns
+# (vla_lie_head.data.object_state): the input is PROPRIO_DIM + OBJECT_POSE_DIM x (number of objects).
+OBJECT_POSE_DIM = 9
 # Cameras in model order: third-person, then wrist.
 CAMERA_NAMES = ("agentview", "wrist")
 # How a chunk's gripper is read (libero: -1 open, +1 close; oft: [0, 1] with 1 = open) and how the proprio's

@@ -85,7 +85,8 @@ class PolicyConfig:
 
     def processor(self) -> PolicyProcessor:
         """The model side of the processor for this config (evaluation crop, no augmentation)."""
-        return PolicyProcessor(image_size=self.image_size, crop_area=self.crop_area if self.center_crop else 1.0)
+        return PolicyProcessor(image_size=self.image_size, crop_area=self.crop_area if self.center_crop else 1.0,
+                               objects=tuple(self.backbone.state_objects))
 
 
 def _check_instructions(instructions: Any) -> int:
@@ -131,6 +132,21 @@ class VLAPolicy(nn.Module):
         return next(self.head.parameters()).device
 
     @property
+    def uses_images(self) -> bool:
+        """False for the privileged-state condition (``backbone/state_encoder.py``): no frame is read."""
+        return bool(getattr(self.backbone, "uses_images", True))
+
+    @property
+    def needs_privileged_state(self) -> bool:
+        """The harness's seam (``libero_eval.runner``): attach the simulator's object poses to each request."""
+        return bool(self.config.backbone.state_objects)
+
+    @property
+    def needs_images(self) -> bool:
+        """The harness's seam: without images it renders no camera after the reset."""
+        return self.uses_images
+
+    @property
     def gripper_convention(self) -> str:
         return self.processor.gripper_convention
 
@@ -138,6 +154,12 @@ class VLAPolicy(nn.Module):
         """Shapes of one batch of inputs, raw frames (``channels_last``) or model images; returns B."""
         b = _check_instructions(instructions)
         s = self.config.shapes
+        if tuple(proprio.shape) != (b, s.proprio_dim):
+            raise ValueError(f"batch['proprio']: expected shape (B={b}, {s.proprio_dim}), got {tuple(proprio.shape)}")
+        if not self.uses_images:  # the privileged-state condition: frames, if any, are not read
+            return b
+        if images is None:
+            raise KeyError("batch: missing 'images'")
         if images.dtype not in (torch.uint8, np.uint8):
             raise TypeError(f"batch['images']: expected dtype uint8, got {images.dtype}")
         lead_ok = images.ndim == 5 and tuple(images.shape[:2]) == (b, s.num_images)
@@ -148,18 +170,18 @@ class VLAPolicy(nn.Module):
             want = f"(B={b}, N={s.num_images}, 3, {s.image_size}, {s.image_size})"
         if not ok:
             raise ValueError(f"batch['images']: expected shape {want}, got {tuple(images.shape)}")
-        if tuple(proprio.shape) != (b, s.proprio_dim):
-            raise ValueError(f"batch['proprio']: expected shape (B={b}, {s.proprio_dim}), got {tuple(proprio.shape)}")
         return b
 
-    def _check_batch(self, batch: dict[str, Any], channels_last: bool) -> int:
-        for key in ("images", "proprio", "instruction"):
+    def _check_batch(self, batch: dict[str, Any], channels_last: bool, proprio: Any = None) -> int:
+        for key in ("images", "proprio", "instruction") if self.uses_images else ("proprio", "instruction"):
             if key not in batch:
                 raise KeyError(f"batch: missing {key!r}; a batch needs 'images', 'proprio' and 'instruction'")
-        return self._check_inputs(batch["images"], batch["proprio"], batch["instruction"], channels_last)
+        proprio = batch["proprio"] if proprio is None else proprio
+        return self._check_inputs(batch.get("images"), proprio, batch["instruction"], channels_last)
 
-    def encode(self, images: torch.Tensor, proprio: torch.Tensor, instructions: list[str]) -> torch.Tensor:
-        """One backbone call -> head features ``(B, H, F)``; ``images`` uint8 (B, N, 3, S, S)."""
+    def encode(self, images: torch.Tensor | None, proprio: torch.Tensor, instructions: list[str]) -> torch.Tensor:
+        """One backbone call -> head features ``(B, H, F)``; ``images`` uint8 (B, N, 3, S, S) (None: a backbone
+        that reads none)."""
         proprio_n = self.processor.normalize_proprio(proprio, self.stats.proprio).to(proprio.device)
         slot_hidden = self.backbone(images, proprio_n, list(instructions))
         return self.adapter(slot_hidden.float())
@@ -175,7 +197,8 @@ class VLAPolicy(nn.Module):
         if tuple(actions.shape) != want:
             raise ValueError(f"batch['actions']: expected shape {want}, got {tuple(actions.shape)}")
         dev = self.device
-        features = self.encode(batch["images"].to(dev), batch["proprio"].to(dev), batch["instruction"])
+        images = batch["images"].to(dev) if self.uses_images else None
+        features = self.encode(images, batch["proprio"].to(dev), batch["instruction"])
         return self.head.loss(features, actions.to(dev).float())
 
     # ------------------------------------------------------------------ inference
@@ -185,7 +208,7 @@ class VLAPolicy(nn.Module):
 
     @torch.no_grad()
     def predict_chunk(
-        self, images: torch.Tensor, proprio: torch.Tensor | np.ndarray, instructions: Sequence[str], *,
+        self, images: torch.Tensor | None, proprio: torch.Tensor | np.ndarray, instructions: Sequence[str], *,
         num_steps: int | None = None, seeds: Sequence[int] | None = None, return_trajectory: bool = False,
     ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
         """The one prediction path: model images ``(B, N, 3, S, S)`` -> raw chunks ``(B, H, 7)`` (tensors).
@@ -204,7 +227,8 @@ class VLAPolicy(nn.Module):
             if isinstance(proprio, np.ndarray):
                 proprio = np.asarray(proprio, dtype=np.float32)
             proprio_t = torch.as_tensor(proprio)
-            features = self.encode(torch.as_tensor(images).to(dev), proprio_t.to(dev), list(instructions))
+            images_t = torch.as_tensor(images).to(dev) if self.uses_images else None
+            features = self.encode(images_t, proprio_t.to(dev), list(instructions))
             return self.head.predict(features, num_steps=num_steps, generator=generator,
                                      return_trajectory=return_trajectory)
 
@@ -226,16 +250,21 @@ class VLAPolicy(nn.Module):
     def predict_batch(self, batch: dict[str, Any], *, num_steps: int | None = None,
                       seeds: Sequence[int] | None = None, return_trajectory: bool = False):
         """:meth:`predict_chunk` on a batch of the training format (``collate_batch``'s)."""
-        return self.predict_chunk(batch["images"], batch["proprio"], batch["instruction"], num_steps=num_steps,
+        return self.predict_chunk(batch.get("images"), batch["proprio"], batch["instruction"], num_steps=num_steps,
                                   seeds=seeds, return_trajectory=return_trajectory)
 
     def predict_action_chunk(
         self, batch: dict[str, Any], num_steps: int | None = None, return_trajectory: bool = False
     ) -> np.ndarray | tuple[np.ndarray, list[np.ndarray]]:
-        """Upright observations (the harness's batch) -> ``(B, chunk, 7)`` float32 raw LIBERO actions."""
-        self._check_batch(batch, channels_last=True)
-        images = self.processor.model_images(batch["images"])
-        proprio = torch.as_tensor(np.asarray(batch["proprio"], dtype=np.float32))
+        """Upright observations (the harness's batch) -> ``(B, chunk, 7)`` float32 raw LIBERO actions.
+
+        The privileged-state condition reads the objects' poses from ``batch["privileged"]`` and no frame."""
+        proprio_np = np.asarray(batch["proprio"], dtype=np.float32)
+        if self.needs_privileged_state:
+            proprio_np = self.processor.state_proprio(proprio_np, batch.get("privileged"))
+        self._check_batch(batch, channels_last=True, proprio=proprio_np)
+        images = self.processor.model_images(batch["images"]) if self.uses_images else None
+        proprio = torch.as_tensor(proprio_np)
         out = self.predict_chunk(images, proprio, batch["instruction"], num_steps=num_steps,
                                  seeds=batch.get("noise_seed"), return_trajectory=return_trajectory)
         if return_trajectory:
@@ -256,9 +285,10 @@ class VLAPolicy(nn.Module):
 
     def export_oft(self, directory: str | Path, step: int | str, ddp_prefix: bool = False) -> dict[str, Path]:
         """Write the l1 head and the proprio projector in OFT's ``*--<step>_checkpoint.pt`` layout."""
-        if self.config.head_name != "l1" or self.config.adapter_proj_dim:
-            raise ValueError(f"export_oft: OFT's layout holds an l1 head on the raw slot features; this policy has "
-                             f"head {self.config.head_name!r}, adapter_proj_dim {self.config.adapter_proj_dim}")
+        if self.config.head_name != "l1" or self.config.adapter_proj_dim or self.config.backbone.is_state_encoder:
+            raise ValueError(f"export_oft: OFT's layout holds an l1 head on a VLA's raw slot features; this policy has "
+                             f"head {self.config.head_name!r}, adapter_proj_dim {self.config.adapter_proj_dim}, "
+                             f"backbone {self.config.backbone.name!r}")
         return save_oft_components(self.head, self.backbone.proprio_projector, directory, step, ddp_prefix)
 
     @classmethod

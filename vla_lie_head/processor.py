@@ -103,6 +103,8 @@ class PolicyProcessor:
     image_size: int = DEFAULT_SHAPES.image_size
     crop_area: float = 0.9
     augmentation: AugmentConfig | None = None  # the training split's (None: never augment)
+    # the privileged-state condition: the objects whose poses follow the robot proprio (none: the VLA's input)
+    objects: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not 0.0 < self.crop_area <= 1.0:
@@ -132,6 +134,20 @@ class PolicyProcessor:
         if self.augmentation is not None:
             return torch.cat([augment_images(f[None], size, self.augmentation, generator) for f in frames])
         return torch.stack([center_crop_resize(f, size, self.crop_area) for f in frames])
+
+    def state_proprio(self, proprio: np.ndarray, privileged: Sequence[Mapping] | None) -> np.ndarray:
+        """The privileged-state condition's input: the robot proprio ``(B, 8)`` followed by each of
+        :attr:`objects`' pose from the simulator's state (``libero_eval.privileged``), as the training data's
+        rows (``data/object_state.py``)."""
+        from vla_lie_head.data.object_state import poses_from_privileged
+
+        proprio = np.asarray(proprio, dtype=np.float32)
+        if privileged is None or len(privileged) != len(proprio):
+            raise ValueError("batch['privileged']: this policy conditions on the objects' poses "
+                             f"{list(self.objects)}; the batch carries no privileged simulator state for each sample "
+                             "(the LIBERO harness attaches it to policies with needs_privileged_state)")
+        poses = np.stack([poses_from_privileged(p["objects"], self.objects) for p in privileged])
+        return np.concatenate([proprio, poses.astype(np.float32)], axis=1)
 
     def normalize_proprio(self, proprio: torch.Tensor, stats: DimensionStatistics) -> torch.Tensor:
         """Raw proprio ``(B, P)`` -> ``BOUNDS_Q99``-normalized float32 on the same device."""

@@ -14,7 +14,7 @@ from vla_lie_head.backbone.tokenizer import PromptTokenizer, byte_level_tokenize
 
 def test_registry_names():
     assert sorted(ARCHITECTURES) == ["mid", "openvla-7b", "tiny"]
-    with pytest.raises(ValueError, match=r"unknown backbone 'huge'.*\['mid', 'openvla-7b', 'tiny'\]"):
+    with pytest.raises(ValueError, match=r"unknown backbone 'huge'.*\['mid', 'openvla-7b', 'state-mlp', 'tiny'\]"):
         BackboneConfig(name="huge")
 
 

@@ -94,3 +94,29 @@ def test_default_experiment_is_the_geometry_study_and_dry_runs():
     # 3 tasks x 6 heads x 5 seeds + the ablation's 24 (configs/study.yaml)
     assert "geometry study" in proc.stdout and "114 runs" in proc.stdout and "chunk/rot6d-seed4" in proc.stdout
     assert "keypose/lie-principal_log-state-seed0" in proc.stdout
+
+
+CLOSED_LOOP_YAML = ROOT / "configs" / "experiment_libero_closed_loop.yaml"
+
+
+def test_closed_loop_plan_trains_and_evaluates_one_policy_per_task_head_and_seed(tmp_path):
+    pytest.importorskip("libero.libero")  # the task names come from LIBERO's registry
+    cfg = load_experiment_config(CLOSED_LOOP_YAML, [f"closed_loop.data_dir={tmp_path}", f"runs_dir={tmp_path}/runs",
+                                                    f"output_dir={tmp_path}/out",
+                                                    f"closed_loop.train_config={ROOT}/configs/libero_state.yaml"])
+    plan = make_plan(cfg)
+    assert len(plan.train_jobs) == len(plan.eval_jobs) == 3 * 3 * 3
+    names = [j.name for j in plan.train_jobs]
+    assert len(set(names)) == 27 and "t7-lie-seed2" in names
+    job = next(j for j in plan.train_jobs if j.name == "t1-euclidean-seed0")
+    data = next(a for a in job.command if a.startswith("data.data_dir="))
+    assert data.endswith("LIVING_ROOM_SCENE2_put_both_the_cream_cheese_box_and_the_butter_in_the_basket_demo.hdf5")
+    ev = next(e for e in plan.eval_jobs if e.name == "t1-euclidean-seed0")
+    cmd = " ".join(ev.command)
+    assert "--tasks 1 " in cmd and "--trials-per-task 50" in cmd and "--group euclidean --training-seed 0" in cmd
+    assert ev.episodes == 50 and ev.policy_dir == job.policy_dir and job.run_dir.name == "t1-euclidean-seed0"
+    assert " ".join(plan.report_command).count("--compare") == 3
+    with pytest.raises(FileNotFoundError, match=r"task 7's demos .*LIVING_ROOM_SCENE1.*not found \(record them"):
+        check_inputs(cfg)
+    with pytest.raises(ValueError, match="--quick exists only"):
+        make_plan(cfg, quick=True)

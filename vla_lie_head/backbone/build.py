@@ -1,4 +1,5 @@
-"""``build_backbone(cfg)``: a random-init ``tiny``/``mid`` from the seed, or ``openvla-7b`` from disk."""
+"""``build_backbone(cfg)``: a random-init ``tiny``/``mid`` from the seed, ``openvla-7b`` from disk, or the
+privileged-state condition's ``state-mlp`` encoder (``state_encoder.py``)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,10 @@ def build_backbone(cfg: BackboneConfig | dict, *, device: str | torch.device | N
     """
     if isinstance(cfg, dict):
         cfg = BackboneConfig.from_dict(cfg)
+    if cfg.is_state_encoder:  # the privileged-state condition (no VLA)
+        from vla_lie_head.backbone.state_encoder import build_state_encoder
+
+        return build_state_encoder(cfg, device)  # type: ignore[return-value]
     if cfg.checkpoint_path or cfg.name not in RANDOM_INIT:
         if not cfg.checkpoint_path:
             raise ValueError(f"BackboneConfig.checkpoint_path: backbone {cfg.name!r} loads its weights from a local "

@@ -7,7 +7,7 @@ The *architecture* (ViT shapes, LLM width, tokenizer) is not in here: it is pick
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from vla_lie_head.contract import DEFAULT_SHAPES
@@ -17,6 +17,9 @@ ATTN_IMPLEMENTATIONS = ("eager", "sdpa")
 PREFIX_ATTENTION = ("causal", "bidirectional")
 SLOT_READOUTS = ("slot", "previous")
 DTYPES = ("float32", "bfloat16", "float16", "float64")
+# The privileged-state condition's encoder (backbone/state_encoder.py): an MLP over the robot proprio and the
+# objects' poses in place of the VLA, trained in full; the adapter and heads are the VLA's.
+STATE_ENCODER = "state-mlp"
 
 
 @dataclass
@@ -44,12 +47,24 @@ class BackboneConfig:
     # "previous" = the state one position earlier (last prompt token, a1 .. a_{S-1}), OFT's next-token
     # alignment (finetune.py slices [:, num_patches:-1] against labels[:, 1:]; predict_action the same).
     slot_readout: str = "slot"
+    # name == STATE_ENCODER only: the objects whose poses (data/object_state.py) follow the 8-dim robot proprio
+    # (training fills them in from the data), and the MLP's width and depth
+    state_objects: list[str] = field(default_factory=list)
+    state_hidden_dim: int = 128
+    state_num_layers: int = 3
+
+    @property
+    def is_state_encoder(self) -> bool:
+        return self.name == STATE_ENCODER
 
     def __post_init__(self) -> None:
         from vla_lie_head.backbone.registry import ARCHITECTURES
 
-        if self.name not in ARCHITECTURES:
-            raise ValueError(f"BackboneConfig.name: unknown backbone {self.name!r}; known: {sorted(ARCHITECTURES)}")
+        if self.name not in ARCHITECTURES and not self.is_state_encoder:
+            raise ValueError(f"BackboneConfig.name: unknown backbone {self.name!r}; known: "
+                             f"{sorted([*ARCHITECTURES, STATE_ENCODER])}")
+        if self.is_state_encoder:
+            self._check_state_encoder()
         if self.attn_implementation not in ATTN_IMPLEMENTATIONS:
             raise ValueError(
                 f"BackboneConfig.attn_implementation: {self.attn_implementation!r}, expected one of "
@@ -69,6 +84,26 @@ class BackboneConfig:
                 raise ValueError(f"BackboneConfig.{field_name}: expected a positive int, got {value!r}")
         if not 0.0 <= float(self.lora_dropout) < 1.0:
             raise ValueError(f"BackboneConfig.lora_dropout: expected a value in [0, 1), got {self.lora_dropout!r}")
+
+    def _check_state_encoder(self) -> None:
+        from vla_lie_head.contract import OBJECT_POSE_DIM as POSE_DIM
+        from vla_lie_head.contract import PROPRIO_DIM
+
+        if self.use_lora:
+            raise ValueError(f"BackboneConfig.use_lora: the {STATE_ENCODER} encoder is trained in full; set "
+                             "use_lora: false")
+        if self.checkpoint_path:
+            raise ValueError(f"BackboneConfig.checkpoint_path: {STATE_ENCODER} has no pretrained weights")
+        for field_name in ("state_hidden_dim", "state_num_layers"):
+            value = getattr(self, field_name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"BackboneConfig.{field_name}: expected a positive int, got {value!r}")
+        if self.state_objects:
+            want = PROPRIO_DIM + POSE_DIM * len(self.state_objects)
+            if self.proprio_dim != want:
+                raise ValueError(f"BackboneConfig.proprio_dim: {self.proprio_dim}, but the robot proprio "
+                                 f"({PROPRIO_DIM}) and {len(self.state_objects)} object poses ({POSE_DIM} each) "
+                                 f"make {want}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> "BackboneConfig":

@@ -29,12 +29,43 @@ LORA_DIR = "lora"
 
 
 def _saves_base(cfg: BackboneConfig) -> bool:
-    return cfg.name in RANDOM_INIT
+    return cfg.name in RANDOM_INIT or cfg.is_state_encoder
+
+
+def _save_state_encoder(encoder: torch.nn.Module, directory: Path) -> None:
+    """Every weight (nothing is frozen or pretrained); ``backbone.json`` names the encoder and its sizes."""
+    save_file({k: v.detach().cpu().contiguous() for k, v in encoder.state_dict().items()},
+              str(directory / WEIGHTS_FILE), metadata={"format": "pt"})
+    cfg = encoder.config
+    meta = {"name": cfg.name, "base_weights": True, "lora": False,
+            "state_encoder": {"proprio_dim": cfg.proprio_dim, "hidden_dim": cfg.state_hidden_dim,
+                              "num_layers": cfg.state_num_layers, "objects": list(cfg.state_objects)}}
+    (directory / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+
+
+def _load_state_encoder(cfg: BackboneConfig, directory: Path, meta: dict,
+                        device: str | torch.device | None) -> torch.nn.Module:
+    want = {"proprio_dim": cfg.proprio_dim, "hidden_dim": cfg.state_hidden_dim, "num_layers": cfg.state_num_layers,
+            "objects": list(cfg.state_objects)}
+    if meta.get("state_encoder") != want:
+        raise ValueError(f"{directory / META_FILE}: saved encoder {meta.get('state_encoder')} differs from the "
+                         f"config's {want}")
+    encoder = build_backbone(cfg, device=device)
+    state = load_file(str(directory / WEIGHTS_FILE), device=str(next(encoder.parameters()).device))
+    check_finite_tensors(state, directory / WEIGHTS_FILE)
+    missing, unexpected = sorted(set(encoder.state_dict()) - set(state)), sorted(set(state) - set(encoder.state_dict()))
+    if missing or unexpected:
+        raise KeyError(f"{directory / WEIGHTS_FILE}: missing tensors {missing}, unexpected {unexpected}")
+    encoder.load_state_dict(state)
+    return encoder
 
 
 def save_backbone(backbone: VLABackbone, directory: str | Path) -> None:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    if backbone.config.is_state_encoder:
+        _save_state_encoder(backbone, directory)
+        return
     state = base_state_dict(backbone)
     if not _saves_base(backbone.config):
         state = {k: v for k, v in state.items() if k.startswith("proprio_projector.")}
@@ -63,6 +94,8 @@ def load_backbone(cfg: BackboneConfig | dict, directory: str | Path, *,
     if bool(meta.get("lora")) != bool(cfg.use_lora):
         raise ValueError(f"{directory / META_FILE}: saved with lora={meta.get('lora')} but BackboneConfig.use_lora "
                          f"is {cfg.use_lora}")
+    if cfg.is_state_encoder:
+        return _load_state_encoder(cfg, directory, meta, device)  # type: ignore[return-value]
     base_cfg = cfg
     if _saves_base(cfg) and cfg.checkpoint_path:  # the saved weights replace the checkpoint's anyway
         base_cfg = BackboneConfig.from_dict({**cfg.to_dict(), "checkpoint_path": None})

@@ -6,6 +6,8 @@ A sample at timestep ``t`` of a demo of length ``T``:
   (training: OFT's random 90%-area crop + colour jitter per image; otherwise the 90%-area center crop
   that the policy also applies at evaluation, or no crop with ``center_crop=False``) and resized to ``S``;
 * ``proprio``: float32 ``(8,)`` raw = ``obs/ee_states[t]`` (pos 3 + axis-angle 3) ++ ``obs/gripper_states[t]``;
+  with ``observation="state"`` followed by every free object's pose (9 each, ``object_state.py``), and no
+  ``images``;
 * ``actions``: float32 ``(H, 7)`` raw = ``a_t .. a_{t+H-1}``. Episode ends (``episode_end``): ``pad`` starts a
   sample at every step and pads past the end by repeating ``a_{T-1}``; ``oft`` starts none in the last
   ``H - 1`` steps, so no chunk is ever padded. The latter is OFT's rule: its RLDS ``chunk_act_obs`` keeps
@@ -42,6 +44,9 @@ from .transforms import AugmentConfig, to_channels_first
 log = logging.getLogger(__name__)
 
 EPISODE_ENDS = ("pad", "oft")
+# "images": both camera frames + the robot proprio (the VLA); "state": no frames, the robot proprio followed by
+# every free object's pose read from the stored simulator states (data/object_state.py; issue 23's condition a)
+OBSERVATIONS = ("images", "state")
 
 
 @dataclass
@@ -62,6 +67,7 @@ class LiberoDataConfig:
     seed: int = 0                     # augmentation seed
     episode_end: str = "pad"          # "pad" (every start, last action repeated) | "oft" (no start in the last H-1)
     released_pairing: str = "refuse"  # LIBERO's released files: "refuse" | "shift" | "as_stored" (schema.py)
+    observation: str = "images"       # "images" | "state" (OBSERVATIONS); training sets it from the policy
 
     def __post_init__(self) -> None:
         if self.image_size < 8:
@@ -75,8 +81,14 @@ class LiberoDataConfig:
         if self.released_pairing not in RELEASED_PAIRINGS:
             raise ValueError(f"LiberoDataConfig.released_pairing must be one of {RELEASED_PAIRINGS}, got "
                              f"{self.released_pairing!r}")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"LiberoDataConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}")
         if isinstance(self.augmentation, dict):
             self.augmentation = AugmentConfig(**self.augmentation)
+
+    @property
+    def object_poses(self) -> bool:
+        return self.observation == "state"
 
     @classmethod
     def for_policy(cls, policy: Any, **fields: Any) -> "LiberoDataConfig":
@@ -220,12 +232,14 @@ class LiberoDataset(Dataset):
             raise IndexError(f"LiberoDataset: index {index} out of range [0, {len(self)})")
         record = self.records[self._demo[index]]
         t = int(self._t[index])
-        with _one_thread():
-            frames = self.read_images(record, t)
-            g = torch.Generator().manual_seed(int(seed)) if self.augment else None
-            images = self.processor.sample_images(frames, g)
+        sample: dict[str, Any] = {}
+        if not self.cfg.object_poses:  # the privileged-state condition reads no frame
+            with _one_thread():
+                frames = self.read_images(record, t)
+                g = torch.Generator().manual_seed(int(seed)) if self.augment else None
+                sample["images"] = self.processor.sample_images(frames, g)
         return {
-            "images": images,
+            **sample,
             "proprio": torch.from_numpy(record.proprio[t].copy()),
             "actions": torch.from_numpy(self.chunk(record, t)),
             "instruction": record.instruction,
@@ -240,8 +254,9 @@ def collate_batch(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Samples -> the training batch: tensors stacked, ``instruction``/``file``/``demo`` as lists."""
     if not samples:
         raise ValueError("collate_batch: empty batch")
+    images = {"images": torch.stack([s["images"] for s in samples])} if "images" in samples[0] else {}
     return {
-        "images": torch.stack([s["images"] for s in samples]),
+        **images,
         "proprio": torch.stack([s["proprio"] for s in samples]),
         "actions": torch.stack([s["actions"] for s in samples]),
         "instruction": [s["instruction"] for s in samples],
@@ -258,11 +273,13 @@ def build_datasets(cfg: LiberoDataConfig) -> tuple[LiberoDataset, LiberoDataset 
     Statistics cover all kept demos (train and val), as OFT's do, and are cached next to the data.
     """
     files = find_hdf5_files(cfg.data_dir)
-    records = scan_files(files, skip_bad_demos=cfg.skip_bad_demos, released_pairing=cfg.released_pairing)
+    records = scan_files(files, skip_bad_demos=cfg.skip_bad_demos, released_pairing=cfg.released_pairing,
+                         object_poses=cfg.object_poses)
     name = cfg.dataset_name or Path(files[0]).resolve().parent.name
+    options = {"observation": cfg.observation} if cfg.object_poses else {}  # the images key stays as it was
     stats, cached = load_or_compute_statistics(records, files, name, cfg.stats_dir,
                                                skip_bad_demos=cfg.skip_bad_demos,
-                                               released_pairing=cfg.released_pairing)
+                                               released_pairing=cfg.released_pairing, **options)
     log.info("%s: %d demos, %d transitions (statistics %s)", cfg.data_dir, len(records),
              stats.num_transitions, "cached" if cached else "computed")
     train_r, val_r = split_demos(records, cfg.val_fraction, cfg.split_seed)

@@ -127,6 +127,9 @@ def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig
                     raise ValueError(f"{src}: data/{key}/{name}: missing (needed for the replay)")
             arrays, success, dropped = replay_demo(env, d["actions"][()], d["states"][()],
                                                    d["robot_states"][0], cfg, **replay_kwargs)
+            # the source demo's attributes ride along (the model XML the privileged-state condition reads
+            # object poses through, a scripted demo's choices); the step count changed with the no-ops
+            arrays.attrs.update({k: v for k, v in d.attrs.items() if k != "num_samples"})
             report["demos"][key] = {"success": success, "steps": len(arrays), "noops": dropped}
             report["noops"] += dropped
             log.info("%s %s: success=%s, %d steps kept, %d no-ops dropped", src.name, key, success,

@@ -66,8 +66,9 @@ class DemoRecord:
     instruction: str
     layout: str                      # "released" | "regenerated"
     actions: np.ndarray              # (T, 7) float32, raw
-    proprio: np.ndarray              # (T, 8) float32: ee_states (6) + gripper_states (2)
+    proprio: np.ndarray              # (T, 8) float32: ee_states (6) + gripper_states (2) [+ object poses]
     image_shapes: tuple[tuple[int, int], tuple[int, int]]   # (H, W) of agentview, wrist
+    objects: tuple[str, ...] = ()    # objects whose poses follow the proprio (object_state.py), in order
 
     @property
     def length(self) -> int:
@@ -223,12 +224,35 @@ def pair_released(path: Path, demo: str, actions: np.ndarray, proprio: np.ndarra
     return actions, proprio
 
 
+def with_object_poses(path: Path, demo: str, grp: h5py.Group, proprio: np.ndarray,
+                      objects: tuple[str, ...] | None) -> tuple[np.ndarray, tuple[str, ...]]:
+    """``proprio`` with every free object's pose appended (``object_state.py``), read from the demo's
+    ``states`` through its ``model_file`` XML; ``objects`` fixes the names (another demo's), None: all."""
+    from .object_state import poses_from_states
+
+    where = f"{path}: data/{demo}"
+    xml = grp.attrs.get("model_file")
+    if xml is None:
+        raise DataError(f"{where}: no 'model_file' attribute; object poses are read from 'states' through the "
+                        "episode's MuJoCo XML (this project's recorder and regenerator store it on each demo)")
+    states = np.asarray(_dataset(path, demo, grp, "states")[()], dtype=np.float64)
+    if states.shape[0] != proprio.shape[0]:
+        raise DataError(f"{where}/states: {states.shape[0]} rows, expected {proprio.shape[0]} (one per action)")
+    try:
+        names, poses = poses_from_states(states, _attr_str(xml), objects, where)
+    except ValueError as err:
+        raise DataError(str(err)) from None
+    return np.concatenate([proprio, poses.astype(np.float32)], axis=1), tuple(names)
+
+
 def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
-              released_pairing: str = "as_stored") -> tuple[list[DemoRecord], int]:
+              released_pairing: str = "as_stored", object_poses: bool = False) -> tuple[list[DemoRecord], int]:
     """Validate every demo of one file; ``(records, number_skipped)``. Bad demos raise unless skipped.
 
     ``released_pairing`` (released layout only): ``as_stored`` reads rows as they are, ``shift`` pairs each
     observation with the next row's action, ``refuse`` raises (see the module docstring).
+    ``object_poses``: append every free object's pose to the proprio (the privileged-state condition); every
+    demo of the file must have the same objects.
     """
     if released_pairing not in RELEASED_PAIRINGS:
         raise ValueError(f"released_pairing {released_pairing!r}: expected one of {RELEASED_PAIRINGS}")
@@ -247,6 +271,7 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
         if layout == "released" and released_pairing == "refuse":
             raise released_refusal(path)
         keys = demo_keys(path, data)
+        objects: tuple[str, ...] | None = None
         if not keys:
             if not skip_bad_demos:
                 raise DataError(f"{path}: data/ holds no demo_<i> groups")
@@ -254,6 +279,8 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
         for demo in keys:
             try:
                 actions, proprio, shapes = validate_demo(path, demo, data[demo])
+                if object_poses:
+                    proprio, objects = with_object_poses(path, demo, data[demo], proprio, objects)
                 if layout == "released":
                     actions, proprio = pair_released(path, demo, actions, proprio, released_pairing)
             except DataError as e:
@@ -262,16 +289,21 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
                 skipped += 1
                 log.warning("skipping bad demo: %s", e)
                 continue
-            records.append(DemoRecord(str(path), demo, instruction, layout, actions, proprio, shapes))
+            records.append(DemoRecord(str(path), demo, instruction, layout, actions, proprio, shapes,
+                                      objects or ()))
     return records, skipped
 
 
 def scan_files(files: Iterable[Path], skip_bad_demos: bool = False,
-               released_pairing: str = "as_stored") -> list[DemoRecord]:
-    """Scan several files; logs the total number of skipped demos."""
+               released_pairing: str = "as_stored", object_poses: bool = False) -> list[DemoRecord]:
+    """Scan several files; logs the total number of skipped demos. With ``object_poses`` every file must
+    have the same objects (one policy input layout)."""
     records, skipped = [], 0
     for f in files:
-        r, s = scan_file(f, skip_bad_demos, released_pairing)
+        r, s = scan_file(f, skip_bad_demos, released_pairing, object_poses)
+        if object_poses and records and r and r[0].objects != records[0].objects:
+            raise DataError(f"{f}: objects {list(r[0].objects)} differ from {records[0].file}'s "
+                            f"{list(records[0].objects)}; one privileged-state policy takes one scene's objects")
         records.extend(r)
         skipped += s
     if skipped:

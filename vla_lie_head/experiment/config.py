@@ -9,7 +9,7 @@ from vla_lie_head.cluster.config import ClusterConfig
 from vla_lie_head.heads.registry import HEADS as REGISTERED_HEADS
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
-MODES = ("study", "synthetic", "libero_long")
+MODES = ("study", "synthetic", "libero_long", "libero_closed_loop")
 HEADS = tuple(REGISTERED_HEADS)  # the VLA runs (synthetic / LIBERO-Long) may use any registered head
 DEFAULT_HEADS = ("l1", "euclidean", "lie")  # the experiment's default selection (the paper's comparison)
 
@@ -55,6 +55,29 @@ class LiberoStudyConfig:
 
 
 @dataclass
+class ClosedLoopConfig:
+    """Issue 23's closed loop on this CPU: scripted demos -> one small policy per task x head x seed (the
+    privileged-state condition, ``configs/libero_state.yaml``) -> OFT's protocol in the real simulator."""
+
+    suite: str = "libero_10"
+    tasks: list[int] = field(default_factory=lambda: [0, 1, 7])
+    data_dir: str = "data/libero_scripted/regenerated"  # <task name>_demo.hdf5 per task (record_scripted_demos.py)
+    train_config: str = "configs/libero_state.yaml"
+    train_overrides: list[str] = field(default_factory=list)
+    trials_per_task: int = 50
+    eval_seeds: list[int] = field(default_factory=lambda: [0])
+    eval_workers: int = 2
+    comparisons: list[list[str]] = field(default_factory=lambda: [["lie", "euclidean"], ["lie", "l1"],
+                                                                  ["euclidean", "l1"]])
+
+    def __post_init__(self) -> None:
+        if not self.tasks or len(set(self.tasks)) != len(self.tasks):
+            raise ValueError(f"closed_loop.tasks: expected distinct task ids, got {self.tasks}")
+        if self.trials_per_task < 1 or self.eval_workers < 1:
+            raise ValueError("closed_loop.trials_per_task and closed_loop.eval_workers must be >= 1")
+
+
+@dataclass
 class ExperimentConfig:
     name: str = "cpu_synthetic"
     mode: str = "synthetic"
@@ -66,6 +89,7 @@ class ExperimentConfig:
     parallel_jobs: int = 2
     synthetic: SyntheticStudyConfig = field(default_factory=SyntheticStudyConfig)
     libero: LiberoStudyConfig = field(default_factory=LiberoStudyConfig)
+    closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)  # mode "libero_closed_loop"
     # mode "study": the geometry study (vla_lie_head/study), configured by this YAML; ``study`` holds
     # updates merged into it (e.g. ``--set study.seeds=[0,1]``); heads/seeds/dirs above are then unused
     study_config: str = "configs/study.yaml"

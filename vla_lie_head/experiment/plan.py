@@ -24,10 +24,11 @@ class TrainJob:
     seed: int
     run_dir: Path
     command: list[str]
+    task: str | None = None  # mode libero_closed_loop: one policy per task ("t<id>")
 
     @property
     def name(self) -> str:
-        return f"{self.head}-seed{self.seed}"
+        return f"{self.task}-{self.head}-seed{self.seed}" if self.task else f"{self.head}-seed{self.seed}"
 
     @property
     def policy_dir(self) -> Path:
@@ -132,13 +133,55 @@ def _libero_plan(cfg: ExperimentConfig) -> ExperimentPlan:
     return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report)
 
 
+def closed_loop_data_file(cfg: ExperimentConfig, task_id: int) -> Path:
+    """The recorded demos of one task: ``<data_dir>/<task name>_demo.hdf5`` (the recorder's name)."""
+    from libero_eval.suites import select_tasks  # LIBERO's task registry (no simulator is built)
+
+    task = select_tasks(cfg.closed_loop.suite, [task_id])[0]
+    return Path(cfg.closed_loop.data_dir) / f"{task.name}_demo.hdf5"
+
+
+def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
+    """Per task x head x seed: train on that task's demos, evaluate on that task's official initial states."""
+    cl = cfg.closed_loop
+    runs, out = Path(cfg.runs_dir) / "libero_closed_loop", Path(cfg.output_dir) / "libero_closed_loop"
+    train_jobs, eval_jobs = [], []
+    for task_id in cl.tasks:
+        data_file = closed_loop_data_file(cfg, task_id)
+        for head in cfg.heads:
+            for seed in cfg.seeds:
+                job = TrainJob(head, seed, runs / f"t{task_id}-{head}-seed{seed}", [], task=f"t{task_id}")
+                job.command = [sys.executable, "scripts/finetune.py", "--config", cl.train_config, "--head", head,
+                               "--seed", str(seed), "--run-dir", str(job.run_dir),
+                               "--set", f"data.data_dir={data_file}",
+                               "--set", f"data.stats_dir={job.run_dir / 'data_statistics'}",
+                               "--set", "run.progress_bar=false", *cl.train_overrides]
+                train_jobs.append(job)
+                eval_out = out / "episodes" / job.name
+                eval_cmd = [sys.executable, "scripts/eval_libero.py", "--policy", str(job.policy_dir),
+                            "--suite", cl.suite, "--tasks", str(task_id), "--seeds", *map(str, cl.eval_seeds),
+                            "--trials-per-task", str(cl.trials_per_task), "--workers", str(cl.eval_workers),
+                            "--name", job.name, "--group", head, "--training-seed", str(seed), "--out", str(eval_out)]
+                eval_jobs.append(EvalJob(job.name, job.policy_dir, cl.trials_per_task * len(cl.eval_seeds),
+                                         eval_out, eval_cmd))
+    compare = [arg for a, b in cl.comparisons if a in cfg.heads and b in cfg.heads for arg in ("--compare", a, b)]
+    report = [sys.executable, "scripts/report.py", *[str(j.out_dir / "episodes.jsonl") for j in eval_jobs],
+              "--out", str(out / "report"), *compare]
+    outputs = [f"{j.policy_dir}/ (policy directory)" for j in train_jobs]
+    outputs += [f"{j.out_dir}/episodes.jsonl ({j.episodes} episodes)" for j in eval_jobs]
+    outputs += [str(out / "report" / n) for n in ("summary.md", "summary.json", "summary.png")]
+    if cfg.docs_path:
+        outputs.append(cfg.docs_path)
+    return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report)
+
+
 def make_plan(cfg: ExperimentConfig, quick: bool = False) -> ExperimentPlan:
     if cfg.mode == "study":
         raise ValueError("make_plan: mode 'study' is planned by vla_lie_head.study.runner.make_jobs")
-    if cfg.mode == "libero_long":
+    if cfg.mode in ("libero_long", "libero_closed_loop"):
         if quick:
-            raise ValueError("--quick exists only for the synthetic CPU study; the LIBERO-Long study is full size")
-        return _libero_plan(cfg)
+            raise ValueError(f"--quick exists only for the synthetic CPU study; mode {cfg.mode} is full size")
+        return _libero_plan(cfg) if cfg.mode == "libero_long" else _closed_loop_plan(cfg)
     return _synthetic_plan(cfg, quick)
 
 
@@ -163,6 +206,14 @@ def check_inputs(cfg: ExperimentConfig) -> None:
                 problems.append(f"libero.train_configs.{head}: training config {path} not found")
         if not Path(lib.accelerate_config).is_file():
             problems.append(f"libero.accelerate_config: {lib.accelerate_config} not found")
+    elif cfg.mode == "libero_closed_loop":
+        if not Path(cfg.closed_loop.train_config).is_file():
+            problems.append(f"closed_loop.train_config: {cfg.closed_loop.train_config} not found")
+        for task_id in cfg.closed_loop.tasks:
+            path = closed_loop_data_file(cfg, task_id)
+            if not path.is_file():
+                problems.append(f"closed_loop.data_dir: task {task_id}'s demos {path} not found (record them: "
+                                "scripts/record_scripted_demos.py, then scripts/regenerate_libero_dataset.py)")
     elif cfg.mode == "synthetic":
         if not Path(cfg.synthetic.train_config).is_file():
             problems.append(f"synthetic.train_config: {cfg.synthetic.train_config} not found")

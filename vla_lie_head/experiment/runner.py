@@ -45,7 +45,7 @@ def _run_train_job(job: TrainJob, threads: int) -> dict:
         proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO_ROOT)
     seconds = time.perf_counter() - t0
     status = "ok" if proc.returncode == 0 and job.done() else f"failed (exit {proc.returncode}, log {log_path})"
-    return {"name": job.name, "status": status, "seconds": seconds}
+    return {"name": job.name, "status": status, "seconds": seconds, "threads": threads}
 
 
 def run_training(plan: ExperimentPlan, progress=print) -> list[dict]:
@@ -172,6 +172,10 @@ def run_experiment(cfg: ExperimentConfig, quick: bool = False, dry_run: bool = F
     t0 = time.perf_counter()
     if cfg.mode == "libero_long":
         return _run_libero(plan, progress)
+    if cfg.mode == "libero_closed_loop":
+        from .closed_loop import run_closed_loop
+
+        return run_closed_loop(plan, progress)
     train_cfg = build_train_config(cfg.synthetic.train_config, head=cfg.heads[0])
     from vla_lie_head.data import ensure_demo_dataset
 

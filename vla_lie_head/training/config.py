@@ -127,9 +127,14 @@ class TrainConfig:
             d = dict(self.data or {})
             # What the model fixes, the data follows; an explicit different value is a contradiction.
             for key, value in (("image_size", self.policy.image_size), ("chunk_size", self.policy.chunk_size),
-                               ("center_crop", self.policy.center_crop), ("seed", self.seed)):
+                               ("center_crop", self.policy.center_crop), ("seed", self.seed),
+                               ("observation", self.policy_observation)):
                 d.setdefault(key, value)
             self.data = from_dict(data_cls, d, "data")
+        if self.data.observation != self.policy_observation:
+            raise ValueError(f"data.observation is {self.data.observation!r} but policy.backbone "
+                             f"{self.policy.backbone.name!r} reads {self.policy_observation!r}; leave data.observation "
+                             "unset (it follows the policy)")
         for key, want in (("image_size", self.policy.image_size), ("chunk_size", self.policy.chunk_size)):
             if getattr(self.data, key) != want:
                 raise ValueError(f"data.{key} is {getattr(self.data, key)} but the policy needs {want}; "
@@ -146,6 +151,11 @@ class TrainConfig:
     @property
     def head_name(self) -> str:
         return self.policy.head_name
+
+    @property
+    def policy_observation(self) -> str:
+        """What the policy's backbone reads: ``state`` for the privileged-state encoder, else ``images``."""
+        return "state" if self.policy.backbone.is_state_encoder else "images"
 
     @property
     def run_dir(self) -> Path:

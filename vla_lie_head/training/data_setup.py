@@ -7,6 +7,7 @@ module only decides batch sizes for ``accelerate``'s ``split_batches`` mode and 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -35,8 +36,8 @@ def ensure_data(cfg: TrainConfig, say: Callable[[str], None] = print) -> Path:
     generated, ``say`` is told so, and where.
     """
     root = Path(cfg.data.data_dir)
-    if root.is_dir() and any(root.glob("*.hdf5")):
-        return root
+    if (root.is_dir() and any(root.glob("*.hdf5"))) or (root.is_file() and root.suffix == ".hdf5"):
+        return root  # a directory of demo files, or one file (one task's demos)
     default = Path(DEMO_DATA_DIR)
     if os.path.normpath(root) != os.path.normpath(default):
         hint = "; scripts/make_demo_dataset.py --out DIR writes the synthetic demo dataset anywhere"
@@ -80,6 +81,24 @@ def build_datasets(cfg: TrainConfig, say: Callable[[str], None] = print
     if val is not None and cfg.loader.max_val_samples is not None and len(val) > cfg.loader.max_val_samples:
         val = EvenSubset(val, cfg.loader.max_val_samples)
     return train, val, stats
+
+
+def fit_policy_to_data(policy: Any, train_ds: LiberoDataset) -> Any:
+    """The policy config with the privileged-state encoder's objects (and input size) taken from the data.
+
+    A config that names its objects must name the data's, in the data's order (a policy reads one layout)."""
+    backbone = policy.backbone
+    if not backbone.is_state_encoder:
+        return policy
+    from vla_lie_head.contract import OBJECT_POSE_DIM, PROPRIO_DIM
+
+    objects = list(train_ds.records[0].objects)
+    if backbone.state_objects and list(backbone.state_objects) != objects:
+        raise ValueError(f"policy.backbone.state_objects {list(backbone.state_objects)} != the data's objects "
+                         f"{objects} ({train_ds.records[0].file}); leave it unset (it follows the data)")
+    fitted = dataclasses.replace(backbone, state_objects=objects,
+                                 proprio_dim=PROPRIO_DIM + OBJECT_POSE_DIM * len(objects))
+    return dataclasses.replace(policy, backbone=fitted)
 
 
 def build_loaders(cfg: TrainConfig, num_processes: int, train_ds: Dataset,

@@ -26,7 +26,7 @@ from vla_lie_head.utils.lock import LockedError, PathLock
 from .checkpoint import (CHECKPOINTS, TrainingProgress, checkpoint_name, install_checkpoint_hooks,
                          load_first_readable, save_checkpoint)
 from .config import TrainConfig
-from .data_setup import build_datasets, build_loaders
+from .data_setup import build_datasets, build_loaders, fit_policy_to_data
 from .metrics_log import MetricsLogger, truncate_metrics
 from .optim import build_optimizer, build_scheduler
 from .run_files import (
@@ -152,6 +152,7 @@ class _Training:
         # command's --help, --print-config and config checks do not need it.
         from vla_lie_head.policy import VLAPolicy
 
+        cfg.policy = fit_policy_to_data(cfg.policy, self.train_ds)  # the state encoder's objects come from the data
         self.policy = VLAPolicy(cfg.policy, stats)
         optimizer = build_optimizer(self.policy, cfg.optim)
         scheduler = build_scheduler(optimizer, cfg.optim)

@@ -1,0 +1,108 @@
+"""Issue 23's closed loop, run on this CPU: train every task x head x seed, evaluate each in the simulator,
+report, and write ``docs/results_libero.md``.
+
+Resumable at every level: a trained policy is never trained again, the harness skips recorded episodes,
+the training seconds are kept as each run ends (``<output>/training_seconds.json``). The evaluations run one
+after another (each already uses ``eval_workers`` simulator processes); the training runs
+``parallel_jobs`` at a time.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from vla_lie_head.utils.config import to_dict
+
+from .plan import ExperimentPlan
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SECONDS_FILE = "training_seconds.json"
+EVAL_SECONDS_FILE = "evaluation_seconds.json"
+
+
+def _record(path: Path, name: str, value: dict[str, Any]) -> None:
+    """Add one entry to a small JSON ledger, atomically (a crash keeps every earlier entry)."""
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    data[name] = value
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+    tmp.replace(path)
+
+
+def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = print) -> Path:
+    from .runner import run_training
+
+    ledger = plan.output_dir / SECONDS_FILE
+    for res in run_training(plan, progress):
+        if res["status"] == "ok":
+            _record(ledger, res["name"], {"seconds": res["seconds"], "threads": res.get("threads")})
+    failed = [j.name for j in plan.train_jobs if not j.done()]
+    if failed:
+        raise RuntimeError(f"training failed for {failed}; see their logs beside the run directories")
+    eval_ledger = plan.output_dir / EVAL_SECONDS_FILE
+    for ev in plan.eval_jobs:
+        progress(f"{ev.name}: {' '.join(ev.command)}")
+        t0 = time.perf_counter()
+        subprocess.run(ev.command, check=True, cwd=REPO_ROOT)  # the harness resumes episode by episode
+        _record(eval_ledger, ev.name, {"wall_seconds": time.perf_counter() - t0})
+    if plan.report_command:
+        subprocess.run(plan.report_command, check=True, cwd=REPO_ROOT)
+    if plan.config.docs_path:
+        path = write_closed_loop_doc(plan)
+        progress(f"wrote {path}")
+    return plan.output_dir
+
+
+def _episode_seconds(plan: ExperimentPlan) -> float:
+    """Worker-seconds of every recorded episode (reset included), from the harness's records."""
+    total = 0.0
+    for ev in plan.eval_jobs:
+        for path in sorted(ev.out_dir.glob("episodes*.jsonl")):
+            for line in path.read_text().splitlines():
+                if line.strip():
+                    total += float(json.loads(line).get("seconds") or 0.0)
+    return total
+
+
+def cost_lines(plan: ExperimentPlan) -> list[str]:
+    """CPU-hours per stage, measured (training: wall x threads of each run; evaluation: episode seconds)."""
+    ledger = plan.output_dir / SECONDS_FILE
+    runs = json.loads(ledger.read_text()) if ledger.is_file() else {}
+    train_s = sum(float(v["seconds"]) * float(v.get("threads") or 1) for v in runs.values())
+    eval_s = _episode_seconds(plan)
+    return [f"* training: {len(runs)} runs recorded, {train_s / 3600:.2f} CPU-hours "
+            f"(wall x threads per run, {plan.output_dir / SECONDS_FILE})",
+            f"* evaluation: {eval_s / 3600:.2f} CPU-hours of simulator workers (sum of the episodes' seconds, reset "
+            "included; the policy's own process comes on top)"]
+
+
+def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
+    """``docs/results_libero.md``: what ran, with which settings, what it cost, and the harness's report."""
+    cfg = plan.config
+    cl = cfg.closed_loop
+    report_md = plan.output_dir / "report" / "summary.md"
+    body = report_md.read_text() if report_md.is_file() else "(no report yet)\n"
+    body = body.replace("# LIBERO evaluation report", "## The harness's report", 1)
+    plot = Path(cfg.docs_path).parent.resolve()
+    rel = Path(*(".." for _ in plot.relative_to(REPO_ROOT).parts)) / (plan.output_dir / "report" / "summary.png")
+    lines = ["# Trained heads in the real simulator (issue 23)", "",
+             "Written by `python scripts/run_experiment.py --config configs/experiment_libero_closed_loop.yaml`.", "",
+             "## What ran", "",
+             f"* suite {cl.suite}, tasks {cl.tasks}; heads {cfg.heads}; training seeds {cfg.seeds}; "
+             f"{cl.trials_per_task} trials per task (the official initial states, OFT's protocol) x eval seeds "
+             f"{cl.eval_seeds}",
+             f"* condition (a), privileged state: `{cl.train_config}` (+ {cl.train_overrides or 'no overrides'}), "
+             f"one policy per task x head x seed, trained on `{cl.data_dir}`",
+             f"* {len(plan.train_jobs)} trained policies, {sum(j.episodes for j in plan.eval_jobs)} episodes planned", "",
+             "## Cost (measured)", "", *cost_lines(plan), "",
+             f"![success per head]({rel.as_posix()})", "", body,
+             "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
+    out = Path(cfg.docs_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines))
+    return out
