@@ -25,12 +25,15 @@ ASSUMED_SIGMAS = (0.0, 0.02, 0.05)  # seed-to-seed SDs of the success rate shown
 def seed_tables(records: list[dict[str, Any]], tasks: list[tuple] | None = None) -> tuple[list[str], list[tuple], np.ndarray, np.ndarray]:
     """(trained models, tasks, k, n): successes/episodes per (trained model, task); eval seeds pooled.
 
-    A trained model is a ``policy_id`` (its ``training_seed`` is a label of it). Crashes are left out.
+    A trained model is a ``policy_id`` (its ``training_seed`` is a label of it) -- unless one training seed's
+    policies each cover other tasks (one policy per task, issue 23's closed loop): then the unit is the training
+    seed, its cells the per-task policies. Crashes are left out.
     """
+    unit = _seed_unit(records)
     cells: dict[tuple[str, tuple], list[bool]] = defaultdict(list)
     for r in records:
         if not is_crash(r):
-            cells[(str(r["policy_id"]), (r["suite"], r["task_id"]))].append(bool(r["success"]))
+            cells[(unit(r), (r["suite"], r["task_id"]))].append(bool(r["success"]))
     models = sorted({m for m, _ in cells})
     tasks = tasks if tasks is not None else sorted({t for _, t in cells})
     k = np.zeros((len(models), len(tasks)))
@@ -40,6 +43,19 @@ def seed_tables(records: list[dict[str, Any]], tasks: list[tuple] | None = None)
             v = cells.get((m, t), [])
             k[i, j], n[i, j] = sum(v), len(v)
     return models, tasks, k, n
+
+
+def _seed_unit(records: list[dict[str, Any]]):
+    """The key of a record's trained model: its training seed when that names one policy per task, else its
+    ``policy_id``."""
+    owners: dict[tuple, set] = defaultdict(set)
+    for r in records:
+        owners[(r.get("training_seed"), r["suite"], r["task_id"])].add(str(r["policy_id"]))
+    per_task = all(seed is not None for seed, _, _ in owners) and all(len(v) == 1 for v in owners.values())
+    several = len({r["policy_id"] for r in records}) > len({r.get("training_seed") for r in records})
+    if per_task and several:
+        return lambda r: f"training seed {r['training_seed']}"
+    return lambda r: str(r["policy_id"])
 
 
 def _complete_tasks(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> list[tuple]:
@@ -62,10 +78,13 @@ def seed_level_comparison(a_name: str, a: list[dict[str, Any]], b_name: str, b: 
         return out
     ma, _, ka, na = seed_tables(a, tasks)
     mb, _, kb, nb = seed_tables(b, tasks)
-    est, lo, hi, _ = hierarchical_bootstrap_diff(ka, na, kb, nb, n_boot, confidence, seed)
+    est, lo, hi, reps = hierarchical_bootstrap_diff(ka, na, kb, nb, n_boot, confidence, seed)
     excludes_zero = bool(lo > 0 or hi < 0)
     c = int(round(100 * confidence))
-    out.update(seeds_a=len(ma), seeds_b=len(mb), tasks=len(tasks), diff=est, ci=[lo, hi], excludes_zero=excludes_zero)
+    # two-sided bootstrap p-value (twice the smaller tail at 0), for a multiple-testing correction across comparisons
+    p_boot = float(min(1.0, 2.0 * min(np.mean(reps <= 0.0), np.mean(reps >= 0.0))))
+    out.update(seeds_a=len(ma), seeds_b=len(mb), tasks=len(tasks), diff=est, ci=[lo, hi], excludes_zero=excludes_zero,
+               p_bootstrap=p_boot)
     few = min(len(ma), len(mb)) < 2
     text = (f"{a_name} vs {b_name} over training seeds ({len(ma)} vs {len(mb)} seeds, {len(tasks)} tasks): "
             f"difference {100 * est:+.2f} points, {c}% hierarchical-bootstrap CI [{100 * lo:+.2f}, {100 * hi:+.2f}]"

@@ -10,6 +10,7 @@ after another (each already uses ``eval_workers`` simulator processes); the trai
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -81,15 +82,42 @@ def cost_lines(plan: ExperimentPlan) -> list[str]:
             "included; the policy's own process comes on top)"]
 
 
+PLAN = ("The analysis, written before the final runs: the primary outcome is the success rate over each task's 50 "
+        "official initial states; a head's rate is the mean over its training seeds and the tasks; the primary "
+        "tests are the configured head pairs, each a hierarchical bootstrap over training seeds, tasks and episodes "
+        "(two-sided bootstrap p), Holm-corrected together at alpha {alpha}. McNemar on single policies and "
+        "everything per task is exploratory.")
+
+
+def primary_lines(summary: dict[str, Any], alpha: float = 0.05) -> list[str]:
+    """The pre-registered head comparisons with Holm-adjusted p-values (from the report's seed-level rows)."""
+    from vla_lie_head.study.stats import holm
+
+    rows = [r for r in summary.get("seed_level") or [] if "p_bootstrap" in r]
+    lines = ["## Primary analysis (pre-registered)", "", PLAN.format(alpha=alpha), ""]
+    if not rows:
+        return lines + ["(no comparison with every trained model of both heads yet)", ""]
+    adjusted = holm([r["p_bootstrap"] for r in rows])
+    lines += ["| A | B | seeds | tasks | A - B (points) | 95% CI | bootstrap p | Holm p | verdict |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r, p_holm in zip(rows, adjusted):
+        lo, hi = r["ci"]
+        verdict = "differ" if p_holm < alpha else "no evidence of a difference"
+        lines.append(f"| {r['a']} | {r['b']} | {r['seeds_a']} vs {r['seeds_b']} | {r['tasks']} | {100 * r['diff']:+.1f} | "
+                     f"[{100 * lo:+.1f}, {100 * hi:+.1f}] | {r['p_bootstrap']:.3g} | {p_holm:.3g} | {verdict} |")
+    return lines + [""]
+
+
 def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     """``docs/results_libero.md``: what ran, with which settings, what it cost, and the harness's report."""
     cfg = plan.config
     cl = cfg.closed_loop
-    report_md = plan.output_dir / "report" / "summary.md"
+    report_md, report_json = plan.output_dir / "report" / "summary.md", plan.output_dir / "report" / "summary.json"
     body = report_md.read_text() if report_md.is_file() else "(no report yet)\n"
+    summary = json.loads(report_json.read_text()) if report_json.is_file() else {}
     body = body.replace("# LIBERO evaluation report", "## The harness's report", 1)
-    plot = Path(cfg.docs_path).parent.resolve()
-    rel = Path(*(".." for _ in plot.relative_to(REPO_ROOT).parts)) / (plan.output_dir / "report" / "summary.png")
+    rel = Path(os.path.relpath((plan.output_dir / "report" / "summary.png").resolve(),
+                               Path(cfg.docs_path).parent.resolve()))
     lines = ["# Trained heads in the real simulator (issue 23)", "",
              "Written by `python scripts/run_experiment.py --config configs/experiment_libero_closed_loop.yaml`.", "",
              "## What ran", "",
@@ -100,7 +128,7 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"one policy per task x head x seed, trained on `{cl.data_dir}`",
              f"* {len(plan.train_jobs)} trained policies, {sum(j.episodes for j in plan.eval_jobs)} episodes planned", "",
              "## Cost (measured)", "", *cost_lines(plan), "",
-             f"![success per head]({rel.as_posix()})", "", body,
+             *primary_lines(summary), f"![success per head]({rel.as_posix()})", "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
     out = Path(cfg.docs_path)
     out.parent.mkdir(parents=True, exist_ok=True)

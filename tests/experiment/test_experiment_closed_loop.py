@@ -1,0 +1,58 @@
+"""The closed loop's document: the harness's report over per-task policies, the pre-registered comparisons
+with Holm, the measured cost. Episode records are written as the harness writes them (fields it reads)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from libero_eval.report import write_report
+from vla_lie_head.experiment import load_experiment_config, make_plan
+from vla_lie_head.experiment.closed_loop import SECONDS_FILE, primary_lines, write_closed_loop_doc
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def records(name: str, head: str, seed: int, task: int, successes: int, trials: int = 10) -> list[dict]:
+    return [{"policy_id": name, "group": head, "training_seed": seed, "eval_seed": 0, "suite": "libero_10",
+             "task_id": task, "task_name": f"task{task}", "trial": t, "success": t < successes, "steps": 200,
+             "seconds": 12.5, "error": None, "actions_sha": f"{name}{t}"} for t in range(trials)]
+
+
+def test_the_document_holds_the_primary_table_the_report_and_the_cost(tmp_path):
+    pytest.importorskip("libero.libero")  # the plan names the tasks' files from LIBERO's registry
+    cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", [
+        f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", f"docs_path={tmp_path}/docs/results_libero.md",
+        "closed_loop.tasks=[0,1]", "closed_loop.trials_per_task=10"])
+    plan = make_plan(cfg)
+    rate = {"l1": 6, "euclidean": 8, "lie": 8}
+    for ev in plan.eval_jobs:
+        task, head, seed = ev.name.split("-")
+        ev.out_dir.mkdir(parents=True)
+        recs = records(ev.name, head, int(seed[4:]), int(task[1:]), rate[head] - int(seed[4:]) % 2)
+        (ev.out_dir / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    (plan.output_dir / SECONDS_FILE).write_text(json.dumps({j.name: {"seconds": 360.0, "threads": 1}
+                                                            for j in plan.train_jobs}))
+    compare = [tuple(c) for c in cfg.closed_loop.comparisons]
+    write_report([ev.out_dir / "episodes.jsonl" for ev in plan.eval_jobs], plan.output_dir / "report",
+                 comparisons=compare, n_boot=400)
+    text = write_closed_loop_doc(plan).read_text()
+    assert "## Primary analysis (pre-registered)" in text and "Holm" in text
+    assert "| lie | euclidean | 3 vs 3 | 2 | +0.0 |" in text  # identical rates: no difference
+    assert "* training: 18 runs recorded, 1.80 CPU-hours" in text
+    assert f"* evaluation: {18 * 10 * 12.5 / 3600:.2f} CPU-hours" in text
+    assert "| t0-lie-seed1 | lie | 1 | 10 | 70.00 |" in text  # every head x seed x task is in the table
+    assert "summary.png" in text
+
+
+def test_holm_adjusts_the_bootstrap_p_values_together():
+    rows = [{"a": "lie", "b": "l1", "seeds_a": 3, "seeds_b": 3, "tasks": 3, "diff": 0.2, "ci": [0.1, 0.3],
+             "p_bootstrap": 0.01},
+            {"a": "lie", "b": "euclidean", "seeds_a": 3, "seeds_b": 3, "tasks": 3, "diff": 0.05, "ci": [-0.1, 0.2],
+             "p_bootstrap": 0.03}]
+    text = "\n".join(primary_lines({"seed_level": rows}))
+    assert "| 0.01 | 0.02 | differ |" in text and "| 0.03 | 0.03 | differ |" in text
+    rows[1]["p_bootstrap"] = 0.3
+    assert "| 0.3 | 0.3 | no evidence of a difference |" in "\n".join(primary_lines({"seed_level": rows}))
