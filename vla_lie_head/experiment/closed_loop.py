@@ -108,6 +108,45 @@ def primary_lines(summary: dict[str, Any], alpha: float = 0.05) -> list[str]:
     return lines + [""]
 
 
+HEAD_COLOURS = {"l1": "tab:gray", "euclidean": "tab:blue", "lie": "tab:red", "so3xr3": "tab:orange",
+                "rotmat9": "tab:green", "rot6d": "tab:purple"}
+
+
+def plot_learning_curves(plan: ExperimentPlan, path: Path) -> Path | None:
+    """Validation action error (raw units, mean |a_pred - a_true|) over steps, one line per trained policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vla_lie_head.training import read_metrics
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    drawn = set()
+    for job in plan.train_jobs:
+        rows = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.run_dir.is_dir() else []
+        if not rows:
+            continue
+        ax.plot([r["step"] for r in rows], [r["val/action_l1"] for r in rows], color=HEAD_COLOURS.get(job.head),
+                alpha=0.7, label=None if job.head in drawn else job.head)
+        drawn.add(job.head)
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set(xlabel="training step", ylabel="validation action error (raw units)", yscale="log",
+           title="learning curves (one line per task x seed)")
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _relative(path: Path, doc: Path) -> str:
+    return Path(os.path.relpath(path.resolve(), doc.parent.resolve())).as_posix()
+
+
 def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     """``docs/results_libero.md``: what ran, with which settings, what it cost, and the harness's report."""
     cfg = plan.config
@@ -116,8 +155,11 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     body = report_md.read_text() if report_md.is_file() else "(no report yet)\n"
     summary = json.loads(report_json.read_text()) if report_json.is_file() else {}
     body = body.replace("# LIBERO evaluation report", "## The harness's report", 1)
-    rel = Path(os.path.relpath((plan.output_dir / "report" / "summary.png").resolve(),
-                               Path(cfg.docs_path).parent.resolve()))
+    out = Path(cfg.docs_path)
+    curves = plot_learning_curves(plan, plan.output_dir / "learning_curves.png")
+    figures = [f"![success per head]({_relative(plan.output_dir / 'report' / 'summary.png', out)})"]
+    if curves is not None:
+        figures.append(f"![learning curves]({_relative(curves, out)})")
     lines = ["# Trained heads in the real simulator (issue 23)", "",
              "Written by `python scripts/run_experiment.py --config configs/experiment_libero_closed_loop.yaml`.", "",
              "## What ran", "",
@@ -128,9 +170,8 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"one policy per task x head x seed, trained on `{cl.data_dir}`",
              f"* {len(plan.train_jobs)} trained policies, {sum(j.episodes for j in plan.eval_jobs)} episodes planned", "",
              "## Cost (measured)", "", *cost_lines(plan), "",
-             *primary_lines(summary), f"![success per head]({rel.as_posix()})", "", body,
+             *primary_lines(summary), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
-    out = Path(cfg.docs_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))
     return out

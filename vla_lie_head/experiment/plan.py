@@ -144,7 +144,7 @@ def closed_loop_data_file(cfg: ExperimentConfig, task_id: int) -> Path:
 def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
     """Per task x head x seed: train on that task's demos, evaluate on that task's official initial states."""
     cl = cfg.closed_loop
-    runs, out = Path(cfg.runs_dir) / "libero_closed_loop", Path(cfg.output_dir) / "libero_closed_loop"
+    runs, out = Path(cfg.runs_dir) / cfg.name, Path(cfg.output_dir) / cfg.name  # (a) and (b) side by side
     train_jobs, eval_jobs = [], []
     for task_id in cl.tasks:
         data_file = closed_loop_data_file(cfg, task_id)
