@@ -147,6 +147,15 @@ def _relative(path: Path, doc: Path) -> str:
     return Path(os.path.relpath(path.resolve(), doc.parent.resolve())).as_posix()
 
 
+def condition_text(train_config: str, head: str) -> str:
+    from vla_lie_head.training import build_train_config
+
+    backbone = build_train_config(train_config, head=head).policy.backbone
+    if backbone.is_state_encoder:
+        return "condition (a), privileged state (robot proprio + object poses, an MLP in place of the VLA)"
+    return f"condition (b), the {backbone.name} VLA backbone on the rendered frames"
+
+
 def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     """``docs/results_libero.md``: what ran, with which settings, what it cost, and the harness's report."""
     cfg = plan.config
@@ -160,14 +169,15 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     figures = [f"![success per head]({_relative(plan.output_dir / 'report' / 'summary.png', out)})"]
     if curves is not None:
         figures.append(f"![learning curves]({_relative(curves, out)})")
-    lines = ["# Trained heads in the real simulator (issue 23)", "",
-             "Written by `python scripts/run_experiment.py --config configs/experiment_libero_closed_loop.yaml`.", "",
+    lines = [f"# Trained heads in the real simulator (issue 23): {cfg.name}", "",
+             "Written by `python scripts/run_experiment.py --config <the experiment's YAML>` "
+             f"(mode {cfg.mode}, name {cfg.name}).", "",
              "## What ran", "",
              f"* suite {cl.suite}, tasks {cl.tasks}; heads {cfg.heads}; training seeds {cfg.seeds}; "
              f"{cl.trials_per_task} trials per task (the official initial states, OFT's protocol) x eval seeds "
              f"{cl.eval_seeds}",
-             f"* condition (a), privileged state: `{cl.train_config}` (+ {cl.train_overrides or 'no overrides'}), "
-             f"one policy per task x head x seed, trained on `{cl.data_dir}`",
+             f"* {condition_text(cl.train_config, cfg.heads[0])}: `{cl.train_config}` (+ "
+             f"{cl.train_overrides or 'no overrides'}), one policy per task x head x seed, trained on `{cl.data_dir}`",
              f"* {len(plan.train_jobs)} trained policies, {sum(j.episodes for j in plan.eval_jobs)} episodes planned", "",
              "## Cost (measured)", "", *cost_lines(plan), "",
              *primary_lines(summary), *figures, "", body,
