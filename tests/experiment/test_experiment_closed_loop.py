@@ -10,7 +10,7 @@ import pytest
 
 from libero_eval.report import write_report
 from vla_lie_head.experiment import load_experiment_config, make_plan
-from vla_lie_head.experiment.closed_loop import SECONDS_FILE, primary_lines, write_closed_loop_doc
+from vla_lie_head.experiment.closed_loop import SECONDS_FILE, condition_text, primary_lines, write_closed_loop_doc
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -40,6 +40,7 @@ def test_the_document_holds_the_primary_table_the_report_and_the_cost(tmp_path):
                  comparisons=compare, n_boot=400)
     text = write_closed_loop_doc(plan).read_text()
     assert "## Primary analysis (pre-registered)" in text and "Holm" in text
+    assert "condition (a), privileged state" in text  # named from configs/libero_state.yaml's state-mlp
     assert "| lie | euclidean | 3 vs 3 | 2 | +0.0 |" in text  # identical rates: no difference
     assert "* training: 18 runs recorded, 1.80 CPU-hours" in text
     assert f"* evaluation: {18 * 10 * 12.5 / 3600:.2f} CPU-hours" in text
@@ -56,3 +57,8 @@ def test_holm_adjusts_the_bootstrap_p_values_together():
     assert "| 0.01 | 0.02 | differ |" in text and "| 0.03 | 0.03 | differ |" in text
     rows[1]["p_bootstrap"] = 0.3
     assert "| 0.3 | 0.3 | no evidence of a difference |" in "\n".join(primary_lines({"seed_level": rows}))
+
+
+def test_the_condition_is_named_from_the_training_config():
+    assert condition_text(ROOT / "configs/libero_state.yaml", "lie").startswith("condition (a), privileged state")
+    assert condition_text(ROOT / "configs/libero_vision_tiny.yaml", "lie").startswith("condition (b), the ")
