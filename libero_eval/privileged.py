@@ -32,6 +32,20 @@ def _collision_geoms(model: Any, bodies: list[int]) -> np.ndarray:
     return geoms[(model.geom_contype[geoms] != 0) | (model.geom_conaffinity[geoms] != 0)]
 
 
+def _body_box(model: Any, data: Any, body: int, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (world) and half extents (body frame) of ``geoms``' box in the body's own frame: a box's
+    faces, which a grasp must line up with, are where the world box cannot say (it grows as the box turns)."""
+    if len(geoms) == 0:
+        return np.full(3, np.nan), np.full(3, np.nan)
+    rot_b = data.xmat[body].reshape(3, 3)
+    rot = np.einsum("ji,gjk->gik", rot_b, data.geom_xmat[geoms].reshape(-1, 3, 3))  # geom -> body
+    center, half = model.geom_aabb[geoms, :3], model.geom_aabb[geoms, 3:]
+    mid = (data.geom_xpos[geoms] - data.xpos[body]) @ rot_b + np.einsum("gij,gj->gi", rot, center)
+    ext = np.einsum("gij,gj->gi", np.abs(rot), half)
+    lo, hi = (mid - ext).min(axis=0), (mid + ext).max(axis=0)
+    return data.xpos[body] + rot_b @ ((lo + hi) / 2.0), (hi - lo) / 2.0
+
+
 def _world_aabb(model: Any, data: Any, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned world box of ``geoms`` (from each geom's local box, rotated)."""
     if len(geoms) == 0:
@@ -55,19 +69,24 @@ class PrivilegedReader:
         self.site_ids = {name: model.site(name).id for name in libero_env.object_sites_dict
                          if _has_site(model, name)}
         robot_prefixes = ("robot0_", "gripper0_", "mount0_")
+        self.arm_joints = [j for j in range(model.njnt) if model.joint(j).name.startswith("robot0_joint")]
         self.joints = [model.joint(j).name for j in range(model.njnt)
                        if not model.joint(j).name.startswith(robot_prefixes) and model.jnt_type[j] in (2, 3)]
 
     def read(self) -> dict[str, Any]:
         """``objects``: name -> pos, quat (x, y, z, w), aabb_lo, aabb_hi; ``sites``: name -> pos, size;
-        ``joints``: name -> qpos (hinge/slide joints of fixtures); ``eef``: pos, quat; ``gripper_qpos``."""
+        and ``box_rot`` (3x3 body rotation, world), ``box_centre``, ``box_half`` (the collision geoms' box in the
+        body frame); ``joints``: name -> qpos (hinge/slide joints of fixtures); ``eef``: pos, quat;
+        ``gripper_qpos``; ``arm``: qpos, lo, hi of the arm's joints (a wrist turn must stay inside its range)."""
         sim = self.env.sim
         data = sim.data._data
         objects = {}
         for name, bid in self.env.obj_body_id.items():
             w, x, y, z = data.xquat[bid]
             lo, hi = _world_aabb(self.model, data, self.geoms[name])
-            objects[name] = {"pos": data.xpos[bid].copy(), "quat": np.array([x, y, z, w]), "aabb_lo": lo, "aabb_hi": hi}
+            centre, half = _body_box(self.model, data, bid, self.geoms[name])
+            objects[name] = {"pos": data.xpos[bid].copy(), "quat": np.array([x, y, z, w]), "aabb_lo": lo, "aabb_hi": hi,
+                             "box_rot": data.xmat[bid].reshape(3, 3).copy(), "box_centre": centre, "box_half": half}
         sites = {name: {"pos": data.site_xpos[sid].copy(), "size": self.model.site_size[sid].copy()}
                  for name, sid in self.site_ids.items()}
         joints = {name: float(data.qpos[self.model.jnt_qposadr[self.model.joint(name).id]]) for name in self.joints}
@@ -80,6 +99,9 @@ class PrivilegedReader:
             "joints": joints,
             "eef": {"pos": data.site_xpos[eef_site].copy(), "quat": np.roll(eef_quat_wxyz, -1)},
             "gripper_qpos": data.qpos[robot._ref_gripper_joint_pos_indexes].copy(),
+            "arm": {"qpos": data.qpos[self.model.jnt_qposadr[self.arm_joints]].copy(),
+                    "lo": self.model.jnt_range[self.arm_joints, 0].copy(),
+                    "hi": self.model.jnt_range[self.arm_joints, 1].copy()},
         }
 
 

@@ -58,3 +58,38 @@ def servo_action(
 
 # The Panda's top-down grasp: gripper z axis pointing at the floor (a half turn about world x).
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def yaw_rotation(yaw: float) -> np.ndarray:
+    """The top-down grasp turned by ``yaw`` about world z (yaw 0 is ``TOP_DOWN``: fingers along world x)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ TOP_DOWN
+
+
+def eef_yaw(eef_quat: np.ndarray) -> float:
+    """The world yaw of the fingers' axis (the eef's x axis; the fingers close along it), in (-pi, pi]."""
+    x_axis = quat_xyzw_to_mat(eef_quat)[:, 0]
+    return float(np.arctan2(x_axis[1], x_axis[0]))
+
+
+def wrap_angle(a: float) -> float:
+    return float((a + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+# Joint 7 turns the hand about its own axis, which points at the floor in a top-down grasp: +q7 turns the
+# fingers' world yaw by -q7 (measured: yaw pi/2 at q7 = 0.785, yaw 0 at q7 = 2.356, jointly with joint 1's turn).
+WRIST_YAW_SIGN = -1.0
+WRIST_MARGIN = 0.15  # rad kept from joint 7's limits
+
+
+def wrist_yaw_error(target: float, current: float, q7: float, q7_lo: float, q7_hi: float) -> float:
+    """The turn about world z from ``current`` to ``target`` yaw that keeps joint 7 inside its range.
+
+    A yaw is the same orientation every 2 pi, but the wrist's range (+-2.90 rad) is not: the shorter way
+    round can run into the limit where the longer one does not, so the way is chosen by where q7 ends up.
+    """
+    err = wrap_angle(target - current)
+    for turn in (err, err - np.copysign(2.0 * np.pi, err)):
+        if q7_lo + WRIST_MARGIN <= q7 + WRIST_YAW_SIGN * turn <= q7_hi - WRIST_MARGIN:
+            return float(turn)
+    return float(err)  # unreachable either way: the shorter turn (it stops at the limit, the grasp is retried)
