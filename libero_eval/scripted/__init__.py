@@ -5,7 +5,8 @@ It is the harness's reference check: it succeeds only if success detection, the 
 open / +1 close) and the episode accounting are all right.
 """
 
+from .choices import Choices, canonical, draw
 from .plans import PLANS, plan_for
 from .policy import ScriptedPolicy
 
-__all__ = ["PLANS", "ScriptedPolicy", "plan_for"]
+__all__ = ["PLANS", "Choices", "ScriptedPolicy", "canonical", "draw", "plan_for"]

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from .choices import Choices, canonical
 from .motion import OPEN
 from .pick_place import PhaseState, PickPlace, pick_place_step
 from .plans import plan_for
@@ -21,17 +22,21 @@ class _Episode:
 
 class ScriptedPolicy:
     """Closed loop: answers each request with a chunk of ``chunk_len`` actions (default 1, so every
-    step is re-planned from fresh ground truth; the harness executes at most 8 open loop)."""
+    step is re-planned from fresh ground truth; the harness executes at most 8 open loop).
+
+    ``choose(episode key, task name) -> Choices`` sets each episode's order and grasp yaws (``choices``);
+    by default every episode takes ``choices.canonical``, so the evaluation is deterministic."""
 
     gripper_convention = "libero"  # the harness's seam (libero_eval.policies.ChunkPolicy): -1 open, +1 close
     needs_privileged_state = True  # the runner attaches libero_eval.privileged's state to each request
     needs_images = False  # ... and does not render the cameras for it
     MAX_EPISODES = 256  # phase machines kept (more than any number of workers)
 
-    def __init__(self, chunk_len: int = 1):
+    def __init__(self, chunk_len: int = 1, choose: Callable[[tuple, str], Choices] | None = None):
         if chunk_len < 1:
             raise ValueError(f"chunk_len: expected >= 1, got {chunk_len}")
         self.chunk_len = chunk_len
+        self.choose = choose or (lambda _key, name: canonical(plan_for(name)))
         self._episodes: dict[tuple, _Episode] = {}
 
     def check_tasks(self, task_names: Iterable[str]) -> None:
@@ -52,7 +57,8 @@ class ScriptedPolicy:
             if len(self._episodes) >= self.MAX_EPISODES:  # finished episodes are never announced: drop the oldest
                 del self._episodes[next(iter(self._episodes))]
             self._episodes.pop(key, None)
-            self._episodes[key] = _Episode(plan_for(state["task_name"]))
+            plan = plan_for(state["task_name"])
+            self._episodes[key] = _Episode(self.choose(key, state["task_name"]).apply(plan))
         ep = self._episodes[key]
         actions = []
         for _ in range(self.chunk_len):
