@@ -135,6 +135,18 @@ class TaskEnv:
         self.env.reset()
         return self.env.set_init_state(self.init_states[trial])
 
+    def reset_placement(self, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Seed, reset with LIBERO's own placement samplers (no official initial state); returns the
+        observation and the placement's simulator state.
+
+        The state is loaded back (``set_init_state``), so the episode starts exactly as a replay that
+        resets and loads it does (``vla_lie_head.data.regenerate``): a recorded demo's ``states[0]``.
+        """
+        self.env.seed(seed)
+        self.env.reset()
+        state = self.sim_state()
+        return self.env.set_init_state(state), state
+
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool]:
         obs, _reward, done, _info = self.env.step(np.asarray(action, dtype=np.float64))
         return obs, bool(done)

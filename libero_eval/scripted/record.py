@@ -1,121 +1,229 @@
-"""Scripted rollouts as demonstration files in the layout of LIBERO's released demos.
+"""Scripted demos from fresh placements, in parallel workers, written in LIBERO's raw layout.
 
-Each rollout follows the evaluation's episode exactly (``env.seed``, reset, the official initial
-state, 10 settling steps of the dummy action) and records, before every executed action, what
-LIBERO's ``create_dataset.py`` stores: both camera images (as rendered), ``ee_states``,
-``gripper_states``, ``joint_states``, the flattened simulator ``states`` and ``robot_states``.
-``states[0]`` is the official initial state, so ``scripts/regenerate_libero_dataset.py`` (reset,
-``set_init_state(states[0])``, 10 settling steps, replay) reproduces the rollout; only successful
-rollouts are written (as LIBERO's demos are).
+Attempt ``k`` of a task is a pure function of (record seed, task, k): its placement seed
+(``rollout.placement_seed``) and its choices (``choices.draw``). Workers run attempts in index order;
+a task is done once its first ``demos_per_task`` successes are known (every attempt before the last of
+them finished) or ``max_attempts`` were made. The kept demos are those first successes, written in
+attempt order: whatever the number of workers, the same command writes the same arrays. Attempts that
+ran in parallel past the last kept one are dropped. Finished attempts are kept in a store beside the
+output (``attempt_store``) until the task's file is written (atomically), so a crashed recording is
+resumed by running the same command again; a task whose file is complete is not recorded again.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import h5py
-import numpy as np
 
-from ..env import EpisodeSpec, TaskEnv
-from ..protocol import DUMMY_ACTION, NUM_WAIT_STEPS, postprocess_actions
 from ..suites import TaskInfo, max_steps_for, select_tasks
+from .attempt_store import AttemptStore
 from .plans import plan_for
-from .policy import ScriptedPolicy
+from .rollout import Attempt
 
 log = logging.getLogger(__name__)
+METAINFO = "scripted_metainfo.json"
 
 
-def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
-    from robosuite.utils.transform_utils import quat2axisangle
+@dataclass(frozen=True)
+class RecordConfig:
+    """One recording: which tasks, how many demos, from which seed, with how many worker processes."""
 
-    return np.asarray(quat2axisangle(np.asarray(quat, dtype=np.float64)), dtype=np.float64)
+    suite: str
+    tasks: tuple[int | str, ...]
+    out_dir: str
+    demos_per_task: int = 50
+    max_attempts: int | None = None  # per task; None: 2 * demos_per_task + 10
+    record_seed: int = 0
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("demos_per_task", "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"RecordConfig.{name}: expected >= 1, got {getattr(self, name)}")
+        if self.max_attempts is not None and self.max_attempts < self.demos_per_task:
+            raise ValueError(f"RecordConfig.max_attempts: {self.max_attempts} is fewer than demos_per_task "
+                             f"({self.demos_per_task})")
+
+    @property
+    def attempt_cap(self) -> int:
+        return self.max_attempts if self.max_attempts is not None else 2 * self.demos_per_task + 10
 
 
-def record_rollout(env: TaskEnv, spec: EpisodeSpec, policy: ScriptedPolicy) -> tuple[Any, bool]:
-    """One scripted episode with every observation kept; returns (DemoArrays, success)."""
-    from vla_lie_head.data.writer import DemoArrays
+def expert_fingerprint() -> str:
+    """The expert's code (its package and the privileged state it reads): attempts of other code are not mixed."""
+    from ..identity import fingerprint_sources, fingerprint_text
 
-    init = np.asarray(env.init_states[spec.trial], dtype=np.float64)
-    obs = env.reset_to(spec.trial, spec.env_seed)
-    for _ in range(NUM_WAIT_STEPS):
-        obs, _ = env.step(DUMMY_ACTION)
-    rec: dict[str, list] = {k: [] for k in ("actions", "agent", "wrist", "ee", "grip", "joints", "states", "robot")}
-    done = False
-    for step in range(spec.max_steps):
-        state = env.privileged_state(spec, step)
-        action = postprocess_actions(policy.predict_action_chunk({"instruction": [""], "privileged": [state]})[0, :1])[0]
-        rec["states"].append(init if step == 0 else env.sim_state())
-        rec["robot"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"], obs["robot0_eef_quat"]]))
-        rec["agent"].append(np.asarray(obs["agentview_image"], dtype=np.uint8))
-        rec["wrist"].append(np.asarray(obs["robot0_eye_in_hand_image"], dtype=np.uint8))
-        rec["ee"].append(np.concatenate([obs["robot0_eef_pos"], _quat2axisangle(obs["robot0_eef_quat"])]))
-        rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
-        rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
-        rec["actions"].append(action)
-        obs, done = env.step(action)
-        if done:
+    here = Path(__file__).resolve().parent
+    return fingerprint_text(fingerprint_sources(here, "scripted"), (here.parent / "privileged.py").read_text())
+
+
+def attempt_identity(task: TaskInfo, cfg: RecordConfig) -> dict[str, Any]:
+    """What an attempt's result depends on (the store's ``identity.json``)."""
+    return {"suite": task.suite, "task": task.name, "task_id": task.task_id, "record_seed": cfg.record_seed,
+            "max_steps": max_steps_for(task.suite), "expert": expert_fingerprint()}
+
+
+def collect_attempts(submit: Callable[[int], Future], finished: dict[int, Attempt], want: int, cap: int,
+                     workers: int, on_result: Callable[[Attempt], None]) -> list[Attempt]:
+    """Run attempts 0, 1, ... (``submit(k)``; the ``finished`` ones are not rerun) until the first ``want``
+    successes or ``cap`` attempts are known; returns attempts 0..K in order, K the last kept success (or cap - 1).
+
+    Attempt k is started only while fewer than ``want`` successes are known among attempts before k, so at
+    most ``workers - 1`` attempts run past the last one needed.
+    """
+    results = dict(finished)
+    running: dict[Future, int] = {}
+    k = 0
+
+    def known_successes(below: int) -> int:
+        return sum(1 for i, a in results.items() if i < below and a.success)
+
+    while True:
+        while len(running) < workers and k < cap and known_successes(k) < want:
+            if k not in results:
+                running[submit(k)] = k
+            k += 1
+        if not running:
             break
-    arrays = DemoArrays(actions=np.stack(rec["actions"]), agentview_rgb=np.stack(rec["agent"]),
-                        eye_in_hand_rgb=np.stack(rec["wrist"]), ee_states=np.stack(rec["ee"]),
-                        gripper_states=np.stack(rec["grip"]), joint_states=np.stack(rec["joints"]),
-                        states=np.stack(rec["states"]), robot_states=np.stack(rec["robot"]),
-                        model_file=env.env.env.sim.model.get_xml())
-    return arrays, done
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for fut in done:
+            running.pop(fut)
+            attempt = fut.result()
+            results[attempt.index] = attempt
+            on_result(attempt)
+    counted: list[Attempt] = []
+    for i in range(cap):
+        if i not in results or sum(a.success for a in counted) >= want:
+            break
+        counted.append(results[i])
+    return counted
 
 
-def record_task(task: TaskInfo, trials: list[int], out_dir: str | Path, resolution: int = 128,
-                eval_seed: int = 0) -> dict[str, Any]:
-    """Record ``trials`` (initial-state indices) of ``task`` into ``<out_dir>/<task name>_demo.hdf5``."""
-    from vla_lie_head.data.writer import write_demo, write_released_attrs
+_ENV: dict[str, Any] = {}  # a worker's environment, kept while its attempts share a task
 
-    plan_for(task.name)  # an unknown task fails before the simulator is built
-    out = Path(out_dir) / f"{task.name}_demo.hdf5"
+
+def _run_attempt(task_d: dict[str, Any], record_seed: int, attempt: int, max_steps: int) -> Attempt:
+    from ..env import TaskEnv
+    from .rollout import record_attempt
+
+    task = TaskInfo(**task_d)
+    env = _ENV.get("env")
+    if env is None or env.task != task:
+        if env is not None:
+            env.close()
+        env = _ENV["env"] = TaskEnv(task)
+    return record_attempt(env, record_seed, attempt, max_steps)
+
+
+def _init_worker() -> None:
+    import signal
+
+    from ..headless import prepare_process
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
+    prepare_process()
+
+
+def mode_counts(attempts: list[Attempt]) -> dict[str, Any]:
+    """How often each choice was made: ``first`` (object picked first) and ``yaw_deg`` per object."""
+    first: dict[str, int] = {}
+    yaws: dict[str, dict[str, int]] = {}
+    for a in attempts:
+        order = a.choices["order"]
+        first[order[0]] = first.get(order[0], 0) + 1
+        for obj, yaw in zip(order, a.choices["yaw_deg"]):
+            per = yaws.setdefault(obj, {})
+            per[str(yaw)] = per.get(str(yaw), 0) + 1
+    return {"first": dict(sorted(first.items())), "yaw_deg": {o: dict(sorted(v.items())) for o, v in sorted(yaws.items())}}
+
+
+def _task_report(task: TaskInfo, cfg: RecordConfig, counted: list[Attempt], kept: list[Attempt],
+                 path: Path | None) -> dict[str, Any]:
+    successes = sum(a.success for a in counted)
+    return {"task": task.name, "suite": task.suite, "task_id": task.task_id, "output": str(path) if path else None,
+            "kept": len(kept), "wanted": cfg.demos_per_task, "attempts": len(counted), "successes": successes,
+            "success_rate": successes / len(counted) if counted else None,
+            "seconds_per_attempt": sum(a.seconds for a in counted) / len(counted) if counted else None,
+            "modes_kept": mode_counts(kept), "modes_attempted": mode_counts(counted),
+            "per_attempt": [a.summary() for a in counted]}
+
+
+def record_task(task: TaskInfo, cfg: RecordConfig, pool: ProcessPoolExecutor | None) -> dict[str, Any]:
+    """Record one task's demos (or find them recorded); returns its report for ``scripted_metainfo.json``."""
+    from .demo_file import demo_path, read_record, write_demo_file
+
+    plan_for(task.name)
+    out = demo_path(cfg.out_dir, task)
+    ident = attempt_identity(task, cfg)
+    record = {**ident, "demos_per_task": cfg.demos_per_task, "max_attempts": cfg.attempt_cap}
     if out.exists():
-        raise FileExistsError(f"{out}: exists; not overwriting recorded demos (remove it or choose another --out)")
-    env = TaskEnv(task, resolution)
-    policy = ScriptedPolicy()
-    kept: list[tuple[int, Any]] = []
-    report: dict[str, Any] = {"task": task.name, "suite": task.suite, "trials": {}}
-    try:
-        for trial in trials:
-            spec = EpisodeSpec(eval_seed, task.suite, task.task_id, trial, max_steps_for(task.suite))
-            arrays, ok = record_rollout(env, spec, policy)
-            report["trials"][trial] = {"success": ok, "steps": len(arrays)}
-            log.info("%s trial %d: success=%s, %d steps", task.name, trial, ok, len(arrays))
-            if ok:
-                kept.append((trial, arrays))
-    finally:
-        env.close()
-    report["kept"] = len(kept)
-    if not kept:
-        return report
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".hdf5.tmp")
-    bddl = Path(task.bddl_file)
-    with h5py.File(tmp, "w") as f:
-        data = f.create_group("data")
-        for i, (trial, arrays) in enumerate(kept):
-            arrays.attrs.update(scripted_init_state=trial)
-            write_demo(data, f"demo_{i}", arrays, "released")
-        write_released_attrs(data, env_name="libero", problem_name=task.name, instruction=task.language,
-                             bddl_file_name=str(bddl), bddl_file_content=bddl.read_text(),
-                             env_kwargs={"camera_heights": resolution, "camera_widths": resolution},
-                             num_demos=len(kept), total=int(sum(len(a) for _, a in kept)))
-    tmp.replace(out)
-    report["output"] = str(out)
+        old = read_record(out)
+        if old != record:
+            raise FileExistsError(f"{out}: exists and was recorded with other settings ({old}); not overwriting "
+                                  "recorded demos (remove it or choose another --out)")
+        log.info("%s: complete already (same settings), not recorded again", out)
+        return {"task": task.name, "output": str(out), "resumed": "complete"}
+    store = AttemptStore(out.with_name(out.name + ".attempts"), ident)
+    finished = store.open()
+    if finished:
+        log.info("%s: resuming, %d attempts finished", task.name, len(finished))
+    max_steps = max_steps_for(task.suite)
+
+    def submit(k: int) -> Future:
+        return pool.submit(_run_attempt, asdict(task), cfg.record_seed, k, max_steps)
+
+    def on_result(a: Attempt) -> None:
+        store.save(a)
+        log.info("%s attempt %d: success=%s, %d steps, %.1f s, %s", task.name, a.index, a.success, a.steps,
+                 a.seconds, a.choices)
+
+    counted = collect_attempts(submit, finished, cfg.demos_per_task, cfg.attempt_cap, cfg.workers, on_result)
+    kept = [a for a in counted if a.success]
+    if kept:
+        write_demo_file(out, task, kept, record)
+    report = _task_report(task, cfg, counted, kept, out if kept else None)
+    store.remove()
     return report
 
 
-def record_demos(suite: str, tasks: list[int | str], trials: list[int], out_dir: str | Path,
-                 resolution: int = 128) -> dict[str, Any]:
-    """Record several tasks; writes ``scripted_metainfo.json`` beside the files."""
-    chosen = select_tasks(suite, tasks)
-    for t in chosen:
+def _write_metainfo(out_dir: Path, cfg: RecordConfig, report: dict[str, Any]) -> None:
+    """Merge one task's report into ``scripted_metainfo.json`` (atomically: a crash leaves the previous one)."""
+    path = out_dir / METAINFO
+    meta = json.loads(path.read_text()) if path.exists() else {"tasks": {}}
+    meta["config"] = {**asdict(cfg), "attempt_cap": cfg.attempt_cap}
+    if report.get("resumed") != "complete" or report["task"] not in meta["tasks"]:
+        meta["tasks"][report["task"]] = report
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=1, default=str))
+    os.replace(tmp, path)
+
+
+def record_demos(cfg: RecordConfig) -> dict[str, Any]:
+    """Record every task of ``cfg``; each task's file and report are written as soon as it is complete."""
+    from ..cpu_share import threads_per_worker, worker_environment
+
+    chosen = select_tasks(cfg.suite, list(cfg.tasks))
+    for t in chosen:  # an unknown task fails before any simulator starts
         plan_for(t.name)
-    reports = [record_task(t, trials, out_dir, resolution) for t in chosen]
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    (Path(out_dir) / "scripted_metainfo.json").write_text(json.dumps(reports, indent=2, default=str))
-    return {"suite": suite, "files": reports, "kept": sum(r["kept"] for r in reports)}
+    out_dir = Path(cfg.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    import multiprocessing as mp
+
+    reports = []
+    with worker_environment(threads_per_worker(cfg.workers)):
+        with ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
+            for task in chosen:
+                report = record_task(task, cfg, pool)
+                _write_metainfo(out_dir, cfg, report)
+                reports.append(report)
+    short = [r["task"] for r in reports if r.get("kept", cfg.demos_per_task) < cfg.demos_per_task]
+    return {"suite": cfg.suite, "files": [{k: r.get(k) for k in ("task", "output", "kept", "attempts", "successes",
+                                                                  "success_rate", "resumed")} for r in reports],
+            "short": short}

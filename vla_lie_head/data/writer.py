@@ -1,10 +1,13 @@
-"""Write demonstration files in LIBERO's schema, in either layout (synthetic data, regeneration, tests).
+"""Write demonstration files in LIBERO's schema, in one of three layouts (synthetic data, regeneration, tests).
 
 ``released``: the attributes LIBERO's ``create_dataset.py`` writes (``env_name``, ``problem_info``,
 ``macros_image_convention``, ``bddl_file_name``, ``bddl_file_content``, ``env_args``, ``num_demos``,
 ``total`` on ``data``; ``num_samples``, ``model_file``, ``init_state`` on each demo).
 ``regenerated``: what OFT's regenerator writes: the same datasets and no attributes (extra attributes,
 e.g. ground truth, are allowed on demo groups and ignored by LIBERO readers).
+``raw``: a demo before its images are rendered, as LIBERO's collection step leaves it for ``create_dataset.py``
+(``states``, ``actions``, ``model_file``), here with the released attributes and every non-image dataset; the
+regenerator (``vla_lie_head.data.regenerate``) replays it and renders the cameras (the scripted recorder).
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-LAYOUTS = ("released", "regenerated")
+LAYOUTS = ("released", "regenerated")  # what the data readers train on
+WRITE_LAYOUTS = (*LAYOUTS, "raw")  # ... and the raw layout, which only the regenerator reads
 
 
 @dataclass
@@ -24,8 +28,8 @@ class DemoArrays:
     """One demo as LIBERO stores it (images as rendered, i.e. upside down)."""
 
     actions: np.ndarray          # (T, 7)
-    agentview_rgb: np.ndarray    # (T, H, W, 3) uint8
-    eye_in_hand_rgb: np.ndarray  # (T, H, W, 3) uint8
+    agentview_rgb: np.ndarray | None    # (T, H, W, 3) uint8; None in the raw layout (not rendered)
+    eye_in_hand_rgb: np.ndarray | None  # (T, H, W, 3) uint8; None in the raw layout
     ee_states: np.ndarray        # (T, 6) pos + axis-angle
     gripper_states: np.ndarray   # (T, 2)
     joint_states: np.ndarray     # (T, 7)
@@ -38,32 +42,34 @@ class DemoArrays:
         return int(self.actions.shape[0])
 
 
-def check_layout(layout: str) -> str:
-    if layout not in LAYOUTS:
-        raise ValueError(f"unknown layout {layout!r}; expected one of {list(LAYOUTS)}")
+def check_layout(layout: str, allowed: tuple[str, ...] = LAYOUTS) -> str:
+    if layout not in allowed:
+        raise ValueError(f"unknown layout {layout!r}; expected one of {list(allowed)}")
     return layout
 
 
 def write_demo(data: h5py.Group, key: str, demo: DemoArrays, layout: str,
                compression: str | None = None) -> h5py.Group:
-    """Create ``data/<key>`` with the LIBERO datasets (images chunked per frame)."""
-    check_layout(layout)
+    """Create ``data/<key>`` with the LIBERO datasets (images chunked per frame; none in the raw layout)."""
+    check_layout(layout, WRITE_LAYOUTS)
+    if layout != "raw":
+        for name in ("agentview_rgb", "eye_in_hand_rgb"):
+            if getattr(demo, name) is None:
+                raise ValueError(f"write_demo({key!r}): DemoArrays.{name} is None; the {layout} layout stores images")
     T = len(demo)
     grp = data.create_group(key)
     obs = grp.create_group("obs")
-    img_kw: dict[str, Any] = {}
-    if compression:
-        img_kw = {"compression": compression, "chunks": (1, *demo.agentview_rgb.shape[1:])}
     ee = np.asarray(demo.ee_states, dtype=np.float64)
     obs.create_dataset("gripper_states", data=np.asarray(demo.gripper_states, dtype=np.float64))
     obs.create_dataset("joint_states", data=np.asarray(demo.joint_states, dtype=np.float64))
     obs.create_dataset("ee_states", data=ee)
     obs.create_dataset("ee_pos", data=ee[:, :3])
     obs.create_dataset("ee_ori", data=ee[:, 3:])
-    obs.create_dataset("agentview_rgb", data=np.asarray(demo.agentview_rgb, dtype=np.uint8), **img_kw)
-    if compression:
-        img_kw["chunks"] = (1, *demo.eye_in_hand_rgb.shape[1:])
-    obs.create_dataset("eye_in_hand_rgb", data=np.asarray(demo.eye_in_hand_rgb, dtype=np.uint8), **img_kw)
+    if layout != "raw":
+        for name in ("agentview_rgb", "eye_in_hand_rgb"):
+            img = np.asarray(getattr(demo, name), dtype=np.uint8)
+            img_kw: dict[str, Any] = {"compression": compression, "chunks": (1, *img.shape[1:])} if compression else {}
+            obs.create_dataset(name, data=img, **img_kw)
     grp.create_dataset("actions", data=np.asarray(demo.actions, dtype=np.float64))
     grp.create_dataset("states", data=np.asarray(demo.states, dtype=np.float64))
     grp.create_dataset("robot_states", data=np.asarray(demo.robot_states, dtype=np.float64))
@@ -71,7 +77,7 @@ def write_demo(data: h5py.Group, key: str, demo: DemoArrays, layout: str,
     last[-1] = 1
     grp.create_dataset("rewards", data=last)
     grp.create_dataset("dones", data=last.copy())
-    if layout == "released":
+    if layout in ("released", "raw"):
         grp.attrs["num_samples"] = T
         grp.attrs["model_file"] = demo.model_file
         grp.attrs["init_state"] = np.asarray(demo.states[0], dtype=np.float64)

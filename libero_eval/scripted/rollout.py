@@ -1,0 +1,96 @@
+"""One scripted demo from a fresh LIBERO placement, blind: every array the regenerator replays.
+
+The demo starts where a replay starts (``vla_lie_head.data.regenerate``): ``env.seed``, a reset that
+places the objects with LIBERO's own samplers, the placement loaded back, 10 settling steps of the dummy
+action. The official initial states are never used: the evaluation starts from them, so demos from them
+would leak the test set into training. Before every executed action it keeps what LIBERO's
+``create_dataset.py`` stores except the images (``ee_states``, ``gripper_states``, ``joint_states``, the
+flattened simulator ``states``, ``robot_states``); ``states[0]`` is the placement. No camera is rendered:
+a rendered step costs ~10x a blind one here (docs/anchors.md), and the regenerator renders anyway.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..env import EpisodeSpec, TaskEnv
+from ..protocol import DUMMY_ACTION, NUM_WAIT_STEPS, derive_seed, postprocess_actions
+from .choices import draw
+from .plans import plan_for
+from .policy import ScriptedPolicy
+
+
+@dataclass
+class Attempt:
+    """One recording attempt: a pure function of (record seed, task, index); ``arrays`` only on success."""
+
+    index: int
+    seed: int
+    success: bool
+    steps: int
+    choices: dict[str, Any]
+    seconds: float
+    arrays: Any = None  # vla_lie_head.data.writer.DemoArrays
+
+    def summary(self) -> dict[str, Any]:
+        return {"attempt": self.index, "seed": self.seed, "success": self.success, "steps": self.steps,
+                "choices": self.choices, "seconds": round(self.seconds, 2)}
+
+
+def placement_seed(record_seed: int, suite: str, task_id: int, attempt: int) -> int:
+    """The ``env.seed`` of attempt ``attempt``: its placement depends on nothing else."""
+    return derive_seed("scripted-placement", int(record_seed), suite, int(task_id), int(attempt))
+
+
+def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
+    from robosuite.utils.transform_utils import quat2axisangle
+
+    return np.asarray(quat2axisangle(np.asarray(quat, dtype=np.float64)), dtype=np.float64)
+
+
+def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int) -> Attempt:
+    """Roll out attempt ``attempt`` of ``env``'s task with its drawn choices; keep the arrays of a success."""
+    from vla_lie_head.data.writer import DemoArrays
+
+    task = env.task
+    plan = plan_for(task.name)
+    choices = draw(plan, record_seed, task.name, attempt)
+    policy = ScriptedPolicy(choose=lambda _key, _name: choices)
+    seed = placement_seed(record_seed, task.suite, task.task_id, attempt)
+    spec = EpisodeSpec(record_seed, task.suite, task.task_id, attempt, max_steps)
+    t0 = time.perf_counter()
+    obs, placement = env.reset_placement(seed)
+    blind = env.set_camera_rendering(False)
+    rec: dict[str, list] = {k: [] for k in ("actions", "ee", "grip", "joints", "states", "robot")}
+    done = False
+    try:
+        for _ in range(NUM_WAIT_STEPS):
+            obs, _ = env.step(DUMMY_ACTION)
+        for step in range(max_steps):
+            state = env.privileged_state(spec, step)
+            chunk = policy.predict_action_chunk({"instruction": [task.language], "privileged": [state]})
+            action = postprocess_actions(chunk[0, :1])[0]
+            rec["states"].append(placement if step == 0 else env.sim_state())
+            rec["robot"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"],
+                                                obs["robot0_eef_quat"]]))
+            rec["ee"].append(np.concatenate([obs["robot0_eef_pos"], _quat2axisangle(obs["robot0_eef_quat"])]))
+            rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
+            rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
+            rec["actions"].append(action)
+            obs, done = env.step(action)
+            if done:
+                break
+    finally:
+        if blind:
+            env.set_camera_rendering(True)
+    out = Attempt(attempt, seed, done, len(rec["actions"]), choices.to_record(plan), time.perf_counter() - t0)
+    if done:
+        out.arrays = DemoArrays(actions=np.stack(rec["actions"]), agentview_rgb=None, eye_in_hand_rgb=None,
+                                ee_states=np.stack(rec["ee"]), gripper_states=np.stack(rec["grip"]),
+                                joint_states=np.stack(rec["joints"]), states=np.stack(rec["states"]),
+                                robot_states=np.stack(rec["robot"]), model_file=env.env.env.sim.model.get_xml())
+    return out
