@@ -56,12 +56,17 @@ class RecordConfig:
         return self.max_attempts if self.max_attempts is not None else 2 * self.demos_per_task + 10
 
 
-def expert_fingerprint() -> str:
-    """The expert's code (its package and the privileged state it reads): attempts of other code are not mixed."""
-    from ..identity import fingerprint_sources, fingerprint_text
+# The sources an attempt's result depends on (the recorder's own bookkeeping is not among them).
+EXPERT_SOURCES = ("scripted/choices.py", "scripted/motion.py", "scripted/pick_place.py", "scripted/plans.py",
+                  "scripted/policy.py", "scripted/rollout.py", "privileged.py", "env.py")
 
-    here = Path(__file__).resolve().parent
-    return fingerprint_text(fingerprint_sources(here, "scripted"), (here.parent / "privileged.py").read_text())
+
+def expert_fingerprint() -> str:
+    """The code that makes an attempt: attempts of other code are never mixed into one file."""
+    from ..identity import fingerprint_text
+
+    root = Path(__file__).resolve().parent.parent
+    return fingerprint_text(*(f"{name}\n{(root / name).read_text()}" for name in EXPERT_SOURCES))
 
 
 def attempt_identity(task: TaskInfo, cfg: RecordConfig) -> dict[str, Any]:
@@ -76,17 +81,19 @@ def collect_attempts(submit: Callable[[int], Future], finished: dict[int, Attemp
     successes or ``cap`` attempts are known; returns attempts 0..K in order, K the last kept success (or cap - 1).
 
     Attempt k is started only while fewer than ``want`` successes are known among attempts before k, so at
-    most ``workers - 1`` attempts run past the last one needed.
+    most ``workers - 1`` attempts run past the last one needed. An attempt that raises (a worker lost) stops
+    the schedule: the attempts still running are finished and handed to ``on_result``, then the error is raised.
     """
     results = dict(finished)
     running: dict[Future, int] = {}
+    error: BaseException | None = None
     k = 0
 
     def known_successes(below: int) -> int:
         return sum(1 for i, a in results.items() if i < below and a.success)
 
     while True:
-        while len(running) < workers and k < cap and known_successes(k) < want:
+        while error is None and len(running) < workers and k < cap and known_successes(k) < want:
             if k not in results:
                 running[submit(k)] = k
             k += 1
@@ -95,9 +102,15 @@ def collect_attempts(submit: Callable[[int], Future], finished: dict[int, Attemp
         done, _ = wait(running, return_when=FIRST_COMPLETED)
         for fut in done:
             running.pop(fut)
-            attempt = fut.result()
+            try:
+                attempt = fut.result()
+            except Exception as err:  # a lost worker: start nothing more, keep what the others finish
+                error = error or err
+                continue
             results[attempt.index] = attempt
             on_result(attempt)
+    if error is not None:
+        raise error
     counted: list[Attempt] = []
     for i in range(cap):
         if i not in results or sum(a.success for a in counted) >= want:

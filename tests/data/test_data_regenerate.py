@@ -11,6 +11,7 @@ import pytest
 from vla_lie_head.data import scan_file
 from vla_lie_head.data.noops import is_noop, keep_mask
 from vla_lie_head.data.regenerate import RegenerateConfig, regenerate_file
+from vla_lie_head.data.writer import write_demo
 
 from .conftest import make_demo, write_file
 
@@ -89,6 +90,30 @@ def test_replay_keeps_successes_drops_noops_and_records_like_oft(tmp_path):
                            quat2axisangle=lambda q: np.zeros(3))["kept"] == 2
     none = regenerate_file(src, tmp_path / "none" / src.name, FakeEnv(99.0), cfg, quat2axisangle=lambda q: np.zeros(3))
     assert none["kept"] == 0 and not (tmp_path / "none" / src.name).exists()
+
+
+def test_a_raw_layout_file_has_no_images_and_the_replay_renders_them(tmp_path):
+    d, _ = make_demo(T=3, size=8)
+    d.actions = np.array([MOVE, MOVE, MOVE], dtype=np.float64)
+    d.states[0, 0] = 0.0
+    d.agentview_rgb = d.eye_in_hand_rgb = None  # the scripted recorder renders no camera
+    src = tmp_path / "KITCHEN_SCENE1_do_it_demo.hdf5"
+    with h5py.File(src, "w") as fh:
+        write_demo(fh.create_group("data"), "demo_0", d, "raw")
+    with h5py.File(src) as fh:
+        g = fh["data/demo_0"]
+        assert set(g["obs"]) == {"ee_ori", "ee_pos", "ee_states", "gripper_states", "joint_states"}
+        assert g.attrs["model_file"] == "<xml/>" and g.attrs["num_samples"] == 3
+        np.testing.assert_array_equal(g.attrs["init_state"], d.states[0])
+    with h5py.File(tmp_path / "released.hdf5", "w") as fh, pytest.raises(ValueError, match="agentview_rgb is None"):
+        write_demo(fh.create_group("data"), "demo_0", d, "released")
+    dst = tmp_path / "out" / src.name
+    report = regenerate_file(src, dst, FakeEnv(success_x=0.5), RegenerateConfig(wait_steps=0),
+                             quat2axisangle=lambda q: np.zeros(3))
+    assert report["kept"] == 1
+    with h5py.File(dst) as fh:
+        assert fh["data/demo_0/obs/agentview_rgb"].shape == (3, 8, 8, 3)
+        assert fh["data/demo_0/obs/eye_in_hand_rgb"].shape == (3, 8, 8, 3)
 
 
 @pytest.mark.sim
