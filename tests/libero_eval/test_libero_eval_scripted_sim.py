@@ -1,7 +1,7 @@
 """The scripted expert in the real LIBERO simulator: it succeeds, it is blind, its demos train a policy.
 
 Costs (loaded 2-core CPU): an environment 5-10 s, a reset 3-12 s, a blind step 20-50 ms; the
-recording test renders 64 px frames and replays them (a few minutes).
+recording test records one raw demo, renders it at 64 px by replaying it, and trains on it (a few minutes).
 """
 
 import json
@@ -78,21 +78,24 @@ def test_cli_refuses_a_task_without_a_plan_and_keeps_the_records(tmp_path):
 
 @pytest.mark.slow
 def test_scripted_demos_regenerate_and_train_a_policy(tmp_path):
-    from libero_eval.scripted.record import record_demos
+    from libero_eval.scripted.record import RecordConfig, record_demos
     from vla_lie_head.data.dataset import LiberoDataConfig, build_datasets
 
     raw, regen = tmp_path / "raw", tmp_path / "regen"
-    rep = record_demos(SUITE, [TASK], [0], raw, resolution=64)
-    assert rep["kept"] == 1
+    cfg = RecordConfig(SUITE, (TASK,), str(raw), demos_per_task=1, max_attempts=3)
+    rep = record_demos(cfg)
+    assert rep["files"][0]["kept"] == 1 and rep["short"] == []
     src = Path(rep["files"][0]["output"])
-    with h5py.File(src, "r") as f:
+    with h5py.File(src, "r") as f:  # the raw layout: simulator states and actions, no frames (the regenerator renders)
         d = f["data/demo_0"]
-        assert d["obs/agentview_rgb"].shape[1:] == (64, 64, 3) and d["actions"].shape[1] == 7
+        assert "obs" not in d or "agentview_rgb" not in d["obs"]
+        assert d["actions"].shape[1] == 7 and d["states"].shape[0] == d["actions"].shape[0]
         assert json.loads(f["data"].attrs["problem_info"])["language_instruction"].startswith("pick up the alphabet")
         assert set(np.unique(d["actions"][:, -1])) <= {-1.0, 1.0}
     before = src.read_bytes()
-    with pytest.raises(FileExistsError, match="not overwriting"):
-        record_demos(SUITE, [TASK], [0], raw, resolution=64)
+    other = RecordConfig(SUITE, (TASK,), str(raw), demos_per_task=1, max_attempts=3, record_seed=1)
+    with pytest.raises(FileExistsError, match="not overwriting"):  # other settings never replace recorded demos
+        record_demos(other)
     assert src.read_bytes() == before
     r = subprocess.run([sys.executable, str(ROOT / "scripts/regenerate_libero_dataset.py"), "--suite", SUITE, "--tasks",
                         str(TASK), "--raw-dir", str(raw), "--target-dir", str(regen), "--resolution", "64"],
