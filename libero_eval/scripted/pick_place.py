@@ -9,7 +9,7 @@ scene, so one plan serves the same object in every scene it appears in.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -93,49 +93,75 @@ def canonical_yaw(task: PickPlace, obj: dict[str, np.ndarray], previous: float |
     return yaw
 
 
+def _wrist_rotation(task: PickPlace, ps: PhaseState, state: dict[str, Any],
+                    obj: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
+    """The wrist's next orientation (a bounded turn toward the grasp yaw) and the yaw still to turn; the grasp
+    yaw follows the object until the descent starts, then holds."""
+    arm = state["arm"]
+    yaw_now = eef_yaw(state["eef"]["quat"])
+    if ps.phase == "approach":
+        base = canonical_yaw(task, obj, None if ps.grasp_yaw is None else ps.grasp_yaw - task.yaw)
+        ps.grasp_yaw = base + task.yaw
+    yaw_err = wrist_yaw_error(ps.grasp_yaw, yaw_now, arm["qpos"][6], arm["lo"][6], arm["hi"][6])
+    return yaw_rotation(yaw_now + float(np.clip(yaw_err, -YAW_STEP, YAW_STEP))), yaw_err
+
+
+def _near(eef: np.ndarray, xy: np.ndarray, z: float, tol_xy: float, tol_z: float) -> bool:
+    return bool(np.linalg.norm(eef[:2] - xy) < tol_xy and abs(eef[2] - z) < tol_z)
+
+
+Servo = Callable[..., np.ndarray]  # servo(xy, z, grip, speed=1.0): the action toward (xy, z) with the wrist's rot
+
+
 def pick_place_step(task: PickPlace, ps: PhaseState, state: dict[str, Any]) -> tuple[np.ndarray, bool]:
     """One action of ``task`` from ``state``; returns (action, finished)."""
     eef, quat = state["eef"]["pos"], state["eef"]["quat"]
     obj = _obj(state, task.obj)
-    lo, hi = obj["aabb_lo"], obj["aabb_hi"]
-    centre = (lo[:2] + hi[:2]) / 2.0
     region = _site(state, task.region)
     top = _obj(state, task.container)["aabb_hi"][2]
     ps.steps += 1
-    arm = state["arm"]
-    yaw_now = eef_yaw(quat)
-    if ps.phase == "approach":  # the grasp yaw follows the object until the descent starts
-        base = canonical_yaw(task, obj, None if ps.grasp_yaw is None else ps.grasp_yaw - task.yaw)
-        ps.grasp_yaw = base + task.yaw
-    yaw_err = wrist_yaw_error(ps.grasp_yaw, yaw_now, arm["qpos"][6], arm["lo"][6], arm["hi"][6])
-    rot = yaw_rotation(yaw_now + float(np.clip(yaw_err, -YAW_STEP, YAW_STEP)))
+    rot, yaw_err = _wrist_rotation(task, ps, state, obj)
 
     def servo(xy: np.ndarray, z: float, grip: float, speed: float = 1.0) -> np.ndarray:
         return servo_action(eef, quat, np.array([xy[0], xy[1], z]), rot, grip, speed)
 
-    def near(xy: np.ndarray, z: float, tol_xy: float, tol_z: float) -> bool:
-        return bool(np.linalg.norm(eef[:2] - xy) < tol_xy and abs(eef[2] - z) < tol_z)
+    if ps.phase in ("approach", "descend", "close"):
+        return _grasp_phase(task, ps, eef, obj, yaw_err, servo), False
+    return _carry_phase(ps, eef, obj, region, top + CARRY_CLEARANCE + ps.offset, servo)
 
+
+def _grasp_phase(task: PickPlace, ps: PhaseState, eef: np.ndarray, obj: dict[str, np.ndarray], yaw_err: float,
+                 servo: Servo) -> np.ndarray:
+    """Over the object with the wrist turned, down to the grasp height, the fingers closed."""
+    lo, hi = obj["aabb_lo"], obj["aabb_hi"]
+    centre = (lo[:2] + hi[:2]) / 2.0
     p = ps.phase
     if p == "approach":
         z = max(hi[2] + HOVER, eef[2] if np.linalg.norm(eef[:2] - centre) > 0.05 else 0.0)
-        over = near(centre, hi[2] + HOVER, 0.01, 0.03) or (np.linalg.norm(eef[:2] - centre) < 0.01 and eef[2] > hi[2])
+        over = _near(eef, centre, hi[2] + HOVER, 0.01, 0.03) or (np.linalg.norm(eef[:2] - centre) < 0.01
+                                                                  and eef[2] > hi[2])
         if over and abs(yaw_err) < YAW_TOL:
             ps.grasp_z = max(hi[2] - GRASP_BELOW_TOP, lo[2] + GRASP_ABOVE_BOTTOM[task.shape])
             ps.goto("descend")
-        return servo(centre, z, OPEN), False
+        return servo(centre, z, OPEN)
     if p == "descend":
-        if near(centre, ps.grasp_z, 0.008, 0.006) or ps.steps > 60:
+        if _near(eef, centre, ps.grasp_z, 0.008, 0.006) or ps.steps > 60:
             ps.obj_z0 = lo[2]
             ps.goto("close")
-        return servo(centre, ps.grasp_z, OPEN, 0.6), False
-    if p == "close":
-        if ps.steps >= CLOSE_STEPS:
-            ps.offset = eef[2] - lo[2]
-            ps.grasp_xy = eef[:2].copy()
-            ps.goto("lift")
-        return servo(eef[:2], ps.grasp_z, CLOSE, 0.3), False
-    carry_z = top + CARRY_CLEARANCE + ps.offset
+        return servo(centre, ps.grasp_z, OPEN, 0.6)
+    if ps.steps >= CLOSE_STEPS:  # close
+        ps.offset = eef[2] - lo[2]
+        ps.grasp_xy = eef[:2].copy()
+        ps.goto("lift")
+    return servo(eef[:2], ps.grasp_z, CLOSE, 0.3)
+
+
+def _carry_phase(ps: PhaseState, eef: np.ndarray, obj: dict[str, np.ndarray], region: dict[str, np.ndarray],
+                 carry_z: float, servo: Servo) -> tuple[np.ndarray, bool]:
+    """Up (or back to the approach if the object stayed behind), over the region, down, open, away."""
+    lo = obj["aabb_lo"]
+    centre = (lo[:2] + obj["aabb_hi"][:2]) / 2.0
+    p = ps.phase
     if p == "lift":
         if eef[2] > ps.grasp_z + 0.06 and lo[2] < ps.obj_z0 + LIFTED:  # the object stayed behind
             ps.retries += 1

@@ -12,8 +12,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("vla_lie_head/training", "vla_lie_head/experiment", "vla_lie_head/cli", "libero_eval")
 MAX_MODULE_LINES = 350
 MAX_FUNCTION_LINES = 60
-# One state machine, one branch per phase, reads best whole (62 lines): the scripted expert's step.
-EXCEPTIONS = {"libero_eval/scripted/pick_place.py:pick_place_step": 62}
+EXCEPTIONS: dict[str, int] = {}  # "path:function" -> a larger limit, with the reason beside it
 
 
 def _files() -> list[Path]:
