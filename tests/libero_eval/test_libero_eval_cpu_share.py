@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 from libero_eval import cpu_share
@@ -20,9 +21,16 @@ def test_the_share_comes_from_the_usable_cores_and_slurm_and_a_user_setting_wins
     assert "LP_NUM_THREADS" not in env and env["OMP_NUM_THREADS"] == "2" and set(env) < set(cpu_share.THREAD_VARS)
 
 
-def _environ(pid: int) -> dict[str, str]:
-    raw = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-    return dict(item.decode().split("=", 1) for item in raw if b"=" in item)
+def _environ(pid: int, wait_s: float = 60.0) -> dict[str, str]:
+    """A worker's environment; /proc/<pid>/environ reads empty until the spawned child has exec'd (slow under
+    load), so it is read again until it holds something."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        raw = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+        env = dict(item.decode().split("=", 1) for item in raw if b"=" in item)
+        if env or time.monotonic() > deadline:
+            return env
+        time.sleep(0.1)
 
 
 def test_pool_workers_get_the_variables_and_this_process_keeps_its_own(monkeypatch):
