@@ -22,8 +22,8 @@ def test_the_share_comes_from_the_usable_cores_and_slurm_and_a_user_setting_wins
 
 
 def _environ(pid: int, wait_s: float = 60.0) -> dict[str, str]:
-    """A worker's environment; /proc/<pid>/environ reads empty until the spawned child has exec'd (slow under
-    load), so it is read again until it holds something."""
+    """A worker's environment. Under load /proc/<pid>/environ was seen to read empty while the pool's workers
+    were still starting, so it is read again (up to ``wait_s``) until it holds something."""
     deadline = time.monotonic() + wait_s
     while True:
         raw = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")

@@ -88,7 +88,7 @@ def test_scripted_demos_regenerate_and_train_a_policy(tmp_path):
     src = Path(rep["files"][0]["output"])
     with h5py.File(src, "r") as f:  # the raw layout: simulator states and actions, no frames (the regenerator renders)
         d = f["data/demo_0"]
-        assert "obs" not in d or "agentview_rgb" not in d["obs"]
+        assert "agentview_rgb" not in d["obs"] and "eye_in_hand_rgb" not in d["obs"] and "ee_states" in d["obs"]
         assert d["actions"].shape[1] == 7 and d["states"].shape[0] == d["actions"].shape[0]
         assert json.loads(f["data"].attrs["problem_info"])["language_instruction"].startswith("pick up the alphabet")
         assert set(np.unique(d["actions"][:, -1])) <= {-1.0, 1.0}
