@@ -5,6 +5,10 @@
 #   python scripts/run_experiment.py --config configs/experiment_libero_closed_loop.yaml --dry-run
 #   python scripts/run_experiment.py --config configs/experiment_libero_closed_loop.yaml
 # Resumable: trained policies are kept, the harness skips recorded episodes.
+# Order of running, written before any policy was trained (2026-12-21): this machine has 2 cores shared with the
+# geometry study, so the grid runs a block at a time, every block with these settings unchanged: first task 0 x
+# every head x seed 0 (--set 'closed_loop.tasks=[0]' --set 'seeds=[0]'), then the other seeds, then the other tasks.
+# Until the grid is complete docs/results_libero.md reports the cells that ran and says which are missing.
 name: libero_closed_loop
 mode: libero_closed_loop
 heads: [l1, euclidean, lie]
