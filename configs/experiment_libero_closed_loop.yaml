@@ -7,8 +7,8 @@
 # Resumable: trained policies are kept, the harness skips recorded episodes.
 # Order of running, written before any policy was trained (2026-12-21): this machine has 2 cores shared with the
 # geometry study, so the grid runs a block at a time, every block with these settings unchanged: first task 0 x
-# every head x seed 0 (--set 'closed_loop.tasks=[0]' --set 'seeds=[0]'), then the other seeds, then the other tasks.
-# Until the grid is complete docs/results_libero.md reports the cells that ran and says which are missing.
+# every head x seed 0 (--set 'closed_loop.only_tasks=[0]' --set 'closed_loop.only_seeds=[0]'), then the other seeds,
+# then the other tasks. Until the grid is complete docs/results_libero.md reports the cells that ran and names the rest.
 name: libero_closed_loop
 mode: libero_closed_loop
 heads: [l1, euclidean, lie]
@@ -26,3 +26,5 @@ closed_loop:
   eval_seeds: [0]
   eval_workers: 2
   comparisons: [[lie, euclidean], [lie, l1], [euclidean, l1]]
+  only_tasks: []            # one block of the grid per command (empty: all); the report stays the whole grid's
+  only_seeds: []

@@ -62,3 +62,32 @@ def test_holm_adjusts_the_bootstrap_p_values_together():
 def test_the_condition_is_named_from_the_training_config():
     assert condition_text(ROOT / "configs/libero_state.yaml", "lie").startswith("condition (a), privileged state")
     assert condition_text(ROOT / "configs/libero_vision_tiny.yaml", "lie").startswith("condition (b), the ")
+
+
+def test_a_block_runs_its_cells_and_the_document_stays_the_whole_grids(tmp_path):
+    """``only_tasks`` / ``only_seeds`` pick one block: its cells train and evaluate; the report covers every cell
+    evaluated so far (earlier blocks too) and the document says which cells have not run."""
+    pytest.importorskip("libero.libero")
+    base = [f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", f"docs_path={tmp_path}/docs/results_libero.md",
+            "closed_loop.tasks=[0,1]", "closed_loop.trials_per_task=10"]
+    first = make_plan(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml",
+                                             [*base, "closed_loop.only_tasks=[0]", "closed_loop.only_seeds=[0]"]))
+    assert [j.name for j in first.train_jobs] == ["t0-l1-seed0", "t0-euclidean-seed0", "t0-lie-seed0"]
+    assert [j.name for j in first.eval_jobs] == [j.name for j in first.train_jobs] and len(first.grid) == 18
+    for ev in first.eval_jobs:  # the first block evaluated
+        ev.out_dir.mkdir(parents=True)
+        _, head, seed = ev.name.split("-")
+        (ev.out_dir / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records(ev.name, head, 0, 0, 7)))
+    second = make_plan(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml",
+                                              [*base, "closed_loop.only_tasks=[0]", "closed_loop.only_seeds=[1]"]))
+    reported = [Path(a).parent.name for a in second.report_command if a.endswith("episodes.jsonl")]
+    assert reported == ["t0-l1-seed0", "t0-l1-seed1", "t0-euclidean-seed0", "t0-euclidean-seed1", "t0-lie-seed0",
+                        "t0-lie-seed1"]  # the earlier block's cells and this block's, in grid order
+    text = write_closed_loop_doc(first).read_text()
+    assert "* cells evaluated: 3 of 18 (task x head x training seed)" in text
+    assert "**not run yet**" in text and "t1-lie-seed2" in text and "t0-lie-seed0," not in text
+    with pytest.raises(ValueError, match=r"closed_loop.only_tasks: expected a subset of closed_loop.tasks \[0, 1\]"):
+        load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", [*base, "closed_loop.only_tasks=[7]"])
+    with pytest.raises(ValueError, match=r"closed_loop.only_seeds: expected a subset of seeds \[0, 1, 2\]"):
+        make_plan(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml",
+                                         [*base, "closed_loop.only_seeds=[5]"]))

@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 from vla_lie_head.utils.config import to_dict
 
-from .plan import ExperimentPlan
+from .plan import ExperimentPlan, closed_loop_report_command
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SECONDS_FILE = "training_seconds.json"
@@ -51,19 +51,37 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
         t0 = time.perf_counter()
         subprocess.run(ev.command, check=True, cwd=REPO_ROOT)  # the harness resumes episode by episode
         _record(eval_ledger, ev.name, {"wall_seconds": time.perf_counter() - t0})
-    if plan.report_command:
-        subprocess.run(plan.report_command, check=True, cwd=REPO_ROOT)
+    if plan.grid:  # every cell evaluated so far (this block's and earlier blocks'), not only this block's
+        evaluated = {name: path for name, path in plan.grid.items() if path.is_file()}
+        subprocess.run(closed_loop_report_command(plan.config, evaluated, plan.output_dir), check=True, cwd=REPO_ROOT)
     if plan.config.docs_path:
         path = write_closed_loop_doc(plan)
         progress(f"wrote {path}")
     return plan.output_dir
 
 
+def grid_lines(plan: ExperimentPlan) -> list[str]:
+    """Which cells of the grid have all their episodes: the document is the whole grid's, run block by block."""
+    want = plan.config.closed_loop.trials_per_task * len(plan.config.closed_loop.eval_seeds)
+    done = [name for name, path in plan.grid.items() if path.is_file() and _episode_count(path) >= want]
+    missing = [name for name in plan.grid if name not in done]
+    lines = [f"* cells evaluated: {len(done)} of {len(plan.grid)} (task x head x training seed)"]
+    if missing:
+        lines.append(f"* **not run yet** (every number below is over the evaluated cells only): {', '.join(missing)}")
+    return lines
+
+
+def _episode_count(path: Path) -> int:
+    from libero_eval.results import latest_by_key, read_records
+
+    return sum(1 for r in latest_by_key(read_records(path)).values() if r.get("error") is None)
+
+
 def _episode_seconds(plan: ExperimentPlan) -> float:
     """Worker-seconds of every recorded episode (reset included), from the harness's records."""
     total = 0.0
-    for ev in plan.eval_jobs:
-        for path in sorted(ev.out_dir.glob("episodes*.jsonl")):
+    for cell_file in plan.grid.values():
+        for path in sorted(cell_file.parent.glob("episodes*.jsonl")):
             for line in path.read_text().splitlines():
                 if line.strip():
                     total += float(json.loads(line).get("seconds") or 0.0)
@@ -178,7 +196,8 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"{cl.eval_seeds}",
              f"* {condition_text(cl.train_config, cfg.heads[0])}: `{cl.train_config}` (+ "
              f"{cl.train_overrides or 'no overrides'}), one policy per task x head x seed, trained on `{cl.data_dir}`",
-             f"* {len(plan.train_jobs)} trained policies, {sum(j.episodes for j in plan.eval_jobs)} episodes planned", "",
+             f"* {len(plan.grid)} policies in the grid, {len(plan.grid) * cl.trials_per_task * len(cl.eval_seeds)} "
+             "episodes planned", *grid_lines(plan), "",
              "## Cost (measured)", "", *cost_lines(plan), "",
              *primary_lines(summary), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]

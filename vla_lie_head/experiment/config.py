@@ -69,10 +69,17 @@ class ClosedLoopConfig:
     eval_workers: int = 2
     comparisons: list[list[str]] = field(default_factory=lambda: [["lie", "euclidean"], ["lie", "l1"],
                                                                   ["euclidean", "l1"]])
+    # One block of the grid per command (empty: all of it): the grid, the report and the document stay the
+    # whole study's, so a block run later adds its cells to the same table.
+    only_tasks: list[int] = field(default_factory=list)
+    only_seeds: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.tasks or len(set(self.tasks)) != len(self.tasks):
             raise ValueError(f"closed_loop.tasks: expected distinct task ids, got {self.tasks}")
+        if not set(self.only_tasks) <= set(self.tasks):
+            raise ValueError(f"closed_loop.only_tasks: expected a subset of closed_loop.tasks {self.tasks}, "
+                             f"got {self.only_tasks}")
         if self.trials_per_task < 1 or self.eval_workers < 1:
             raise ValueError("closed_loop.trials_per_task and closed_loop.eval_workers must be >= 1")
 

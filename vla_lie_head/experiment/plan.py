@@ -56,11 +56,14 @@ class ExperimentPlan:
     output_dir: Path
     outputs: list[str] = field(default_factory=list)
     report_command: list[str] | None = None
+    grid: dict[str, Path] = field(default_factory=dict)  # closed loop: every cell's episodes file, run or not
 
     def describe(self) -> str:
         """Human-readable plan: every command that would run, in order, and the expected outputs."""
         lines = [f"experiment {self.config.name!r} ({self.config.mode}{', quick' if self.quick else ''}): "
                  f"{len(self.config.heads)} heads x {len(self.seeds)} training seeds"]
+        if self.grid and len(self.grid) > len(self.train_jobs):
+            lines.append(f"this command runs one block: {len(self.train_jobs)} of the grid's {len(self.grid)} cells")
         lines.append(f"\n{len(self.train_jobs)} training jobs:")
         for j in self.train_jobs:
             state = "done" if j.done() else "to run"
@@ -145,12 +148,17 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
     """Per task x head x seed: train on that task's demos, evaluate on that task's official initial states."""
     cl = cfg.closed_loop
     runs, out = Path(cfg.runs_dir) / cfg.name, Path(cfg.output_dir) / cfg.name  # (a) and (b) side by side
-    train_jobs, eval_jobs = [], []
+    if not set(cl.only_seeds) <= set(cfg.seeds):
+        raise ValueError(f"closed_loop.only_seeds: expected a subset of seeds {cfg.seeds}, got {cl.only_seeds}")
+    train_jobs, eval_jobs, grid = [], [], {}
     for task_id in cl.tasks:
         data_file = closed_loop_data_file(cfg, task_id)
         for head in cfg.heads:
             for seed in cfg.seeds:
                 job = TrainJob(head, seed, runs / f"t{task_id}-{head}-seed{seed}", [], task=f"t{task_id}")
+                grid[job.name] = out / "episodes" / job.name / "episodes.jsonl"
+                if not in_block(cl, task_id, seed):
+                    continue
                 job.command = [sys.executable, "scripts/finetune.py", "--config", cl.train_config, "--head", head,
                                "--seed", str(seed), "--run-dir", str(job.run_dir),
                                "--set", f"data.data_dir={data_file}",
@@ -164,15 +172,26 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
                             "--name", job.name, "--group", head, "--training-seed", str(seed), "--out", str(eval_out)]
                 eval_jobs.append(EvalJob(job.name, job.policy_dir, cl.trials_per_task * len(cl.eval_seeds),
                                          eval_out, eval_cmd))
-    compare = [arg for a, b in cl.comparisons if a in cfg.heads and b in cfg.heads for arg in ("--compare", a, b)]
-    report = [sys.executable, "scripts/report.py", *[str(j.out_dir / "episodes.jsonl") for j in eval_jobs],
-              "--out", str(out / "report"), *compare]
+    planned = {j.name for j in eval_jobs}
+    report = closed_loop_report_command(cfg, {n: p for n, p in grid.items() if n in planned or p.is_file()}, out)
     outputs = [f"{j.policy_dir}/ (policy directory)" for j in train_jobs]
     outputs += [f"{j.out_dir}/episodes.jsonl ({j.episodes} episodes)" for j in eval_jobs]
     outputs += [str(out / "report" / n) for n in ("summary.md", "summary.json", "summary.png")]
     if cfg.docs_path:
         outputs.append(cfg.docs_path)
-    return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report)
+    return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report, grid)
+
+
+def in_block(cl, task_id: int, seed: int) -> bool:
+    """Whether a grid cell belongs to this command's block (``only_tasks`` / ``only_seeds``; empty: all)."""
+    return (not cl.only_tasks or task_id in cl.only_tasks) and (not cl.only_seeds or seed in cl.only_seeds)
+
+
+def closed_loop_report_command(cfg: ExperimentConfig, episodes: dict[str, Path], out: Path) -> list[str]:
+    """The harness's report over the given cells' episode files (every cell evaluated so far, any block)."""
+    heads = cfg.heads
+    compare = [arg for a, b in cfg.closed_loop.comparisons if a in heads and b in heads for arg in ("--compare", a, b)]
+    return [sys.executable, "scripts/report.py", *map(str, episodes.values()), "--out", str(out / "report"), *compare]
 
 
 def make_plan(cfg: ExperimentConfig, quick: bool = False) -> ExperimentPlan:
@@ -209,7 +228,7 @@ def check_inputs(cfg: ExperimentConfig) -> None:
     elif cfg.mode == "libero_closed_loop":
         if not Path(cfg.closed_loop.train_config).is_file():
             problems.append(f"closed_loop.train_config: {cfg.closed_loop.train_config} not found")
-        for task_id in cfg.closed_loop.tasks:
+        for task_id in cfg.closed_loop.only_tasks or cfg.closed_loop.tasks:
             path = closed_loop_data_file(cfg, task_id)
             if not path.is_file():
                 problems.append(f"closed_loop.data_dir: task {task_id}'s demos {path} not found (record them: "
