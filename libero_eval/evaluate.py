@@ -81,14 +81,16 @@ def episodes_path(out: Path, shard: tuple[int, int]) -> Path:
 
 
 def _warn_if_other_dataset(lp: LoadedPolicy, suites: list[str]) -> None:
-    """A policy trained on other data (e.g. the synthetic demo set) scores ~0% here; say so up front."""
+    """A policy trained on other data (e.g. the synthetic demo set) scores ~0% here; say so up front. Only the
+    statistics' name is known here (the data directory's name by default), so the warning says what it saw."""
     stats = getattr(lp.policy, "stats", None)
     name = str(getattr(stats, "name", "") or "")
     for suite in suites:
         base = split_suite(suite)[0]
         if stats is not None and base not in name:
-            log.warning("policy %s was trained on the dataset %r, not on %s's demonstrations: expect a success "
-                        "rate near 0%% (the synthetic demo dataset says nothing about LIBERO)", lp.policy_id, name, base)
+            log.warning("policy %s was trained on a dataset named %r, a name without %r: if that is not %s's "
+                        "demonstrations (e.g. the synthetic demo dataset, which says nothing about LIBERO), expect a "
+                        "success rate near 0%%", lp.policy_id, name, base, base)
 
 
 def _jobs_to_run(cfg: EvalJobConfig, lp: LoadedPolicy, all_specs: list, done: dict, out: Path,
