@@ -86,6 +86,9 @@ def test_a_block_runs_its_cells_and_the_document_stays_the_whole_grids(tmp_path)
     text = write_closed_loop_doc(first).read_text()
     assert "* cells evaluated: 3 of 18 (task x head x training seed)" in text
     assert "**not run yet**" in text and "t1-lie-seed2" in text and "t0-lie-seed0," not in text
+    rows = {"seed_level": [{"a": "lie", "b": "l1", "seeds_a": 1, "seeds_b": 1, "tasks": 1, "diff": -0.1,
+                            "ci": [-0.2, -0.02], "p_bootstrap": 0.01}]}
+    assert "| interim (grid incomplete): no verdict |" in "\n".join(primary_lines(rows, complete=False))
     with pytest.raises(ValueError, match=r"closed_loop.only_tasks: expected a subset of closed_loop.tasks \[0, 1\]"):
         load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", [*base, "closed_loop.only_tasks=[7]"])
     with pytest.raises(ValueError, match=r"closed_loop.only_seeds: expected a subset of seeds \[0, 1, 2\]"):

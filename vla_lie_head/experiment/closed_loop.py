@@ -50,7 +50,10 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
         progress(f"{ev.name}: {' '.join(ev.command)}")
         t0 = time.perf_counter()
         subprocess.run(ev.command, check=True, cwd=REPO_ROOT)  # the harness resumes episode by episode
-        _record(eval_ledger, ev.name, {"wall_seconds": time.perf_counter() - t0})
+        before = json.loads(eval_ledger.read_text()).get(ev.name, {}) if eval_ledger.is_file() else {}
+        wall = float(before.get("wall_seconds", 0.0)) + time.perf_counter() - t0
+        _record(eval_ledger, ev.name, {"wall_seconds": wall})
+        # summed over invocations: a resumed evaluation adds what it ran (a re-run of a finished one, its start-up)
     if plan.grid:  # every cell evaluated so far (this block's and earlier blocks'), not only this block's
         evaluated = {name: path for name, path in plan.grid.items() if path.is_file()}
         subprocess.run(closed_loop_report_command(plan.config, evaluated, plan.output_dir), check=True, cwd=REPO_ROOT)
@@ -107,8 +110,9 @@ PLAN = ("The analysis, written before the final runs: the primary outcome is the
         "everything per task is exploratory.")
 
 
-def primary_lines(summary: dict[str, Any], alpha: float = 0.05) -> list[str]:
-    """The pre-registered head comparisons with Holm-adjusted p-values (from the report's seed-level rows)."""
+def primary_lines(summary: dict[str, Any], alpha: float = 0.05, complete: bool = True) -> list[str]:
+    """The pre-registered head comparisons with Holm-adjusted p-values (from the report's seed-level rows);
+    while cells of the grid are missing (``complete`` False) the rows are interim and carry no verdict."""
     from vla_lie_head.study.stats import holm
 
     rows = [r for r in summary.get("seed_level") or [] if "p_bootstrap" in r]
@@ -121,6 +125,7 @@ def primary_lines(summary: dict[str, Any], alpha: float = 0.05) -> list[str]:
     for r, p_holm in zip(rows, adjusted):
         lo, hi = r["ci"]
         verdict = "differ" if p_holm < alpha else "no evidence of a difference"
+        verdict = verdict if complete else "interim (grid incomplete): no verdict"
         lines.append(f"| {r['a']} | {r['b']} | {r['seeds_a']} vs {r['seeds_b']} | {r['tasks']} | {100 * r['diff']:+.1f} | "
                      f"[{100 * lo:+.1f}, {100 * hi:+.1f}] | {r['p_bootstrap']:.3g} | {p_holm:.3g} | {verdict} |")
     return lines + [""]
@@ -199,7 +204,7 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"* {len(plan.grid)} policies in the grid, {len(plan.grid) * cl.trials_per_task * len(cl.eval_seeds)} "
              "episodes planned", *grid_lines(plan), "",
              "## Cost (measured)", "", *cost_lines(plan), "",
-             *primary_lines(summary), *figures, "", body,
+             *primary_lines(summary, complete=len(grid_lines(plan)) == 1), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))
