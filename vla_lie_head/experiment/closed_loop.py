@@ -63,12 +63,15 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
     return plan.output_dir
 
 
-def grid_lines(plan: ExperimentPlan) -> list[str]:
-    """Which cells of the grid have all their episodes: the document is the whole grid's, run block by block."""
+def missing_cells(plan: ExperimentPlan) -> list[str]:
+    """The grid's cells without all their episodes: the document is the whole grid's, run block by block."""
     want = plan.config.closed_loop.trials_per_task * len(plan.config.closed_loop.eval_seeds)
-    done = [name for name, path in plan.grid.items() if path.is_file() and _episode_count(path) >= want]
-    missing = [name for name in plan.grid if name not in done]
-    lines = [f"* cells evaluated: {len(done)} of {len(plan.grid)} (task x head x training seed)"]
+    return [name for name, path in plan.grid.items() if not path.is_file() or _episode_count(path) < want]
+
+
+def grid_lines(plan: ExperimentPlan, missing: list[str]) -> list[str]:
+    done = len(plan.grid) - len(missing)
+    lines = [f"* cells evaluated: {done} of {len(plan.grid)} (task x head x training seed)"]
     if missing:
         lines.append(f"* **not run yet** (every number below is over the evaluated cells only): {', '.join(missing)}")
     return lines
@@ -188,6 +191,7 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     summary = json.loads(report_json.read_text()) if report_json.is_file() else {}
     body = body.replace("# LIBERO evaluation report", "## The harness's report", 1)
     out = Path(cfg.docs_path)
+    missing = missing_cells(plan)
     curves = plot_learning_curves(plan, plan.output_dir / "learning_curves.png")
     figures = [f"![success per head]({_relative(plan.output_dir / 'report' / 'summary.png', out)})"]
     if curves is not None:
@@ -202,9 +206,9 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"* {condition_text(cl.train_config, cfg.heads[0])}: `{cl.train_config}` (+ "
              f"{cl.train_overrides or 'no overrides'}), one policy per task x head x seed, trained on `{cl.data_dir}`",
              f"* {len(plan.grid)} policies in the grid, {len(plan.grid) * cl.trials_per_task * len(cl.eval_seeds)} "
-             "episodes planned", *grid_lines(plan), "",
+             "episodes planned", *grid_lines(plan, missing), "",
              "## Cost (measured)", "", *cost_lines(plan), "",
-             *primary_lines(summary, complete=len(grid_lines(plan)) == 1), *figures, "", body,
+             *primary_lines(summary, complete=not missing), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))
