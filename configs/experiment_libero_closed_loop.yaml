@@ -15,7 +15,7 @@ heads: [l1, euclidean, lie]
 seeds: [0, 1, 2]
 runs_dir: runs
 output_dir: results
-docs_path: docs/results_libero.md
+docs_path: docs/results_libero_v1.md   # v1 (4000 steps); the grid going on is v2: experiment_libero_closed_loop_v2.yaml
 parallel_jobs: 2            # training runs side by side, one thread each
 closed_loop:
   suite: libero_10

@@ -10,7 +10,8 @@ import pytest
 
 from libero_eval.report import write_report
 from vla_lie_head.experiment import load_experiment_config, make_plan
-from vla_lie_head.experiment.closed_loop import SECONDS_FILE, condition_text, primary_lines, write_closed_loop_doc
+from vla_lie_head.experiment.closed_loop import (SECONDS_FILE, condition_text, primary_lines, training_lines,
+                                                write_closed_loop_doc)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -94,3 +95,39 @@ def test_a_block_runs_its_cells_and_the_document_stays_the_whole_grids(tmp_path)
     with pytest.raises(ValueError, match=r"closed_loop.only_seeds: expected a subset of seeds \[0, 1, 2\]"):
         make_plan(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml",
                                          [*base, "closed_loop.only_seeds=[5]"]))
+
+
+def test_the_training_table_states_each_runs_plateau_by_the_studys_rule(tmp_path):
+    """The last quarter's relative change of the validation action error, the 3% rule of the geometry study."""
+    pytest.importorskip("libero.libero")
+    cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", [
+        f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", f"docs_path={tmp_path}/docs/results_libero.md",
+        "closed_loop.only_tasks=[0]", "closed_loop.only_seeds=[0]"])
+    plan = make_plan(cfg)
+    curves = {"t0-l1-seed0": [0.8, 0.4, 0.2, 0.1, 0.099], "t0-lie-seed0": [0.8, 0.4, 0.2, 0.1, 0.08]}
+    for job in plan.train_jobs:
+        if job.name in curves:
+            job.run_dir.mkdir(parents=True)
+            lines = [json.dumps({"step": 1000 * i, "split": "val", "val/action_l1": v})
+                     for i, v in enumerate(curves[job.name])]
+            (job.run_dir / "metrics.jsonl").write_text("\n".join(lines) + "\n")
+    plan.output_dir.mkdir(parents=True)
+    (plan.output_dir / SECONDS_FILE).write_text(json.dumps({"t0-l1-seed0": {"seconds": 141.8, "threads": 1}}))
+    text = "\n".join(training_lines(plan))
+    assert "| t0-l1-seed0 | 4000 | 0.8000 -> 0.0990 | -1.0% | yes | 142 |" in text  # 0.1 at step 3000 -> 0.099
+    assert "| t0-lie-seed0 | 4000 | 0.8000 -> 0.0800 | -20.0% | no | - |" in text
+    assert "t0-euclidean-seed0" not in text  # not trained: no row
+
+
+def test_the_second_grid_differs_from_the_first_only_in_its_declared_budget():
+    """v2 (configs/experiment_libero_closed_loop_v2.yaml) is v1 with 4x the training steps for every head alike:
+    same demos, tasks, heads, seeds, trials and comparisons; its own name, outputs and document."""
+    from vla_lie_head.utils.config import to_dict
+
+    v1 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml"))
+    v2 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml"))
+    assert v2["closed_loop"].pop("train_overrides") == ["optim.max_steps=16000", "optim.num_steps_before_decay=12000"]
+    assert v1["closed_loop"].pop("train_overrides") == []
+    for key in ("name", "docs_path"):
+        assert v1.pop(key) != v2.pop(key)
+    assert v1 == v2

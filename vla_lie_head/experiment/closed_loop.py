@@ -106,6 +106,35 @@ def cost_lines(plan: ExperimentPlan) -> list[str]:
             "included; the policy's own process comes on top)"]
 
 
+def training_lines(plan: ExperimentPlan) -> list[str]:
+    """Per trained policy: its validation action error first and last, the change over the last quarter of
+    training and whether that meets the geometry study's plateau rule (``study.report.plateau_change``)."""
+    from vla_lie_head.study.report import PLATEAU_TOLERANCE, plateau_change
+    from vla_lie_head.training import read_metrics
+
+    ledger = plan.output_dir / SECONDS_FILE
+    seconds = json.loads(ledger.read_text()) if ledger.is_file() else {}
+    rows = []
+    for job in plan.train_jobs:
+        curve = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.run_dir.is_dir() else []
+        if not curve:
+            continue
+        change = plateau_change(curve, key="val/action_l1")
+        plateau = "-" if change != change else ("yes" if abs(change) <= PLATEAU_TOLERANCE else "no")
+        wall = seconds.get(job.name, {}).get("seconds")
+        rows.append(f"| {job.name} | {curve[-1]['step']} | {curve[0]['val/action_l1']:.4f} -> "
+                    f"{curve[-1]['val/action_l1']:.4f} | {100 * change:+.1f}% | {plateau} | "
+                    f"{'-' if wall is None else f'{wall:.0f}'} |")
+    if not rows:
+        return []
+    return ["## Training (measured)", "",
+            f"Validation action error (raw units) at the first and last validation; plateau: its change over the "
+            f"last quarter of training within {100 * PLATEAU_TOLERANCE:.0f}% (the geometry study's rule, reported, "
+            "not used to stop).", "",
+            "| policy | steps | validation error | change over last quarter | plateau | training s |",
+            "|---|---|---|---|---|---|", *rows, ""]
+
+
 PLAN = ("The analysis, written before the final runs: the primary outcome is the success rate over each task's 50 "
         "official initial states; a head's rate is the mean over its training seeds and the tasks; the primary "
         "tests are the configured head pairs, each a hierarchical bootstrap over training seeds, tasks and episodes "
@@ -207,7 +236,7 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"{cl.train_overrides or 'no overrides'}), one policy per task x head x seed, trained on `{cl.data_dir}`",
              f"* {len(plan.grid)} policies in the grid, {len(plan.grid) * cl.trials_per_task * len(cl.eval_seeds)} "
              "episodes planned", *grid_lines(plan, missing), "",
-             "## Cost (measured)", "", *cost_lines(plan), "",
+             "## Cost (measured)", "", *cost_lines(plan), "", *training_lines(plan),
              *primary_lines(summary, complete=not missing), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -31,9 +31,10 @@ TABLE_METRICS = VERDICT_METRICS + ("orthogonality_before_max", "orthogonality_af
                                    "jitter_last_after", "plateau_change")
 
 
-def plateau_change(curve: list[dict]) -> float:
-    """Relative change of the validation energy over the last quarter of training (plateau: ~0)."""
-    vals = [c["val_energy"] for c in curve]
+def plateau_change(curve: list[dict], key: str = "val_energy") -> float:
+    """Relative change of a validation curve's ``key`` over the last quarter of training (plateau: ~0); the
+    study's rule, also read by the closed loop's training table."""
+    vals = [c[key] for c in curve]
     if len(vals) < 4:
         return math.nan
     ref = vals[int(round(0.75 * (len(vals) - 1)))]
