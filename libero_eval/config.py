@@ -9,6 +9,7 @@ from vla_lie_head.contract import GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
 from vla_lie_head.cluster.config import ClusterConfig
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
+from .protocol import NOISE_SEEDINGS
 from .results import CRASH_MODES
 from .suites import check_suite
 
@@ -43,6 +44,7 @@ class EvalJobConfig:
     worker_timeout_s: float = 900.0
     batch_wait_s: float = 0.0  # wait up to this long to batch more workers into one policy call
     policy_batching: str = "per_sample"  # "per_sample" (episodes bit-identical however run) or "batched"
+    noise_seeding: str = "chunk"  # the sampler seed per chunk or one per episode (protocol.NOISE_SEEDINGS)
     render_every_step: bool = False  # render cameras at every step (only needed for debugging)
     retry_crashed: bool = True  # rerun episodes recorded as crashes
     crashes: str = "failure"  # in rates: a crash is a failure (OpenVLA-OFT's rule) or "exclude"d; counted either way
@@ -67,6 +69,8 @@ class EvalJobConfig:
             raise ValueError(f"gripper_convention {self.gripper_convention!r}: expected one of {GRIPPER_CONVENTIONS}")
         if self.proprio_rotation not in PROPRIO_ROTATIONS:
             raise ValueError(f"proprio_rotation {self.proprio_rotation!r}: expected one of {PROPRIO_ROTATIONS}")
+        if self.noise_seeding not in NOISE_SEEDINGS:
+            raise ValueError(f"noise_seeding {self.noise_seeding!r}: expected one of {NOISE_SEEDINGS}")
         if self.crashes not in CRASH_MODES:
             raise ValueError(f"crashes {self.crashes!r}: expected one of {CRASH_MODES}")
         self.policies = [p if isinstance(p, PolicyEntry) else _entry(p, i) for i, p in enumerate(self.policies)]

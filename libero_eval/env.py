@@ -41,13 +41,15 @@ class EpisodeSpec:
     task_id: int
     trial: int
     max_steps: int
+    noise_seeding: str = "chunk"  # protocol.NOISE_SEEDINGS: a fresh sampler seed per chunk, or one per episode
 
     @property
     def env_seed(self) -> int:
         return env_seed(self.eval_seed, self.suite, self.task_id, self.trial)
 
     def noise_seed(self, chunk_index: int) -> int:
-        return chunk_noise_seed(self.eval_seed, self.suite, self.task_id, self.trial, chunk_index)
+        index = chunk_index if self.noise_seeding == "chunk" else 0  # "episode": chunk 0's seed throughout
+        return chunk_noise_seed(self.eval_seed, self.suite, self.task_id, self.trial, index)
 
 
 @dataclass

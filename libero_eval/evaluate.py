@@ -71,7 +71,7 @@ def build_specs(cfg: EvalJobConfig, tasks: list[TaskInfo]) -> list[tuple[Episode
             )
         for seed in cfg.seeds:
             for trial in range(cfg.trials_per_task):
-                out.append((EpisodeSpec(seed, task.suite, task.task_id, trial, max_steps), task))
+                out.append((EpisodeSpec(seed, task.suite, task.task_id, trial, max_steps, cfg.noise_seeding), task))
     return out
 
 
@@ -128,7 +128,8 @@ def runner_options(cfg: EvalJobConfig) -> RunnerOptions:
     return RunnerOptions(workers=cfg.workers, resolution=cfg.resolution, gripper_convention=cfg.gripper_convention,
                          proprio_rotation=cfg.proprio_rotation, worker_timeout_s=cfg.worker_timeout_s,
                          batch_wait_s=cfg.batch_wait_s, render_every_step=cfg.render_every_step,
-                         policy_batching=cfg.policy_batching, worker_threads=cfg.worker_threads)
+                         policy_batching=cfg.policy_batching, worker_threads=cfg.worker_threads,
+                         noise_seeding=cfg.noise_seeding)
 
 
 def _load_checked(cfg: EvalJobConfig, entry, tasks: list[TaskInfo], loaded: list[tuple[str, str]],

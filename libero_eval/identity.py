@@ -20,7 +20,9 @@ from typing import Any, Iterable
 HARNESS_VERSION = 2  # bump when the harness changes what an episode does (old records are then refused)
 # fields every record carries whose values must agree for records of one policy id
 IDENTITY_FIELDS = ("policy_fingerprint", "harness_version", "protocol", "gripper_convention", "proprio_rotation",
-                   "policy_batching", "resolution")
+                   "policy_batching", "resolution", "noise_seeding")
+# identity fields added after records were first written: what a record without one was made with
+LEGACY_VALUES = {"noise_seeding": "chunk"}
 PER_SUITE_FIELDS = ("max_steps",)  # agree per (policy id, suite)
 SAMPLED_ABOVE = 64 * 2**20
 _WINDOW = 4 * 2**20
@@ -71,7 +73,8 @@ def job_identity(fingerprint: str, options: Any) -> dict[str, Any]:
 
     return {"policy_fingerprint": fingerprint, "harness_version": HARNESS_VERSION, "protocol": PROTOCOL_VERSION,
             "gripper_convention": options.gripper_convention, "proprio_rotation": options.proprio_rotation,
-            "policy_batching": options.policy_batching, "resolution": options.resolution}
+            "policy_batching": options.policy_batching, "resolution": options.resolution,
+            "noise_seeding": getattr(options, "noise_seeding", "chunk")}
 
 
 def check_resume(path: str | Path, policy_id: str, records: Iterable[dict[str, Any]], identity: dict[str, Any],
@@ -87,7 +90,7 @@ def check_resume(path: str | Path, policy_id: str, records: Iterable[dict[str, A
         if rec.get("suite") in max_steps:
             expected["max_steps"] = max_steps[rec["suite"]]
         for key, new in expected.items():
-            old = rec.get(key)
+            old = rec.get(key, LEGACY_VALUES.get(key))
             if old != new:
                 why = " (recorded by an older harness)" if key not in rec else ""
                 raise ValueError(
@@ -104,7 +107,7 @@ def check_consistent(records: Iterable[tuple[str, dict[str, Any]]]) -> None:
         items = [((pid, key), key) for key in IDENTITY_FIELDS]
         items += [((pid, rec.get("suite"), key), key) for key in PER_SUITE_FIELDS]
         for slot, key in items:
-            value = rec.get(key)
+            value = rec.get(key, LEGACY_VALUES.get(key))
             if slot not in seen:
                 seen[slot] = (value, source)
             elif seen[slot][0] != value:

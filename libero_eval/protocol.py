@@ -53,6 +53,14 @@ def chunk_noise_seed(eval_seed: int, suite: str, task_id: int, trial: int, chunk
     return derive_seed("noise", int(eval_seed), suite, int(task_id), int(trial), int(chunk_index))
 
 
+# How the sampler seeds of an episode's chunks relate. "chunk": a fresh seed per chunk (every chunk an independent
+# draw). "episode": one seed for every chunk of the episode -- the same initial noise at every call, so a sampler
+# that is a continuous map from (observation, noise) to a chunk keeps choosing the same mode of a multimodal
+# action distribution as the observation evolves, as a demonstrator commits to one mode per episode. A
+# deterministic policy (l1) gives the same episode under both.
+NOISE_SEEDINGS = ("chunk", "episode")
+
+
 # The harness's names for the processor's environment side (vla_lie_head.processor), kept for its callers.
 observation_to_policy_input = observation_to_model_input
 postprocess_actions = env_actions

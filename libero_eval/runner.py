@@ -32,7 +32,7 @@ from .cpu_share import threads_per_worker, worker_environment
 from .env import EpisodeSpec, ObsRequest
 from .policies import LoadedPolicy
 from .policy_calls import POLICY_BATCHING, predict_chunks, share_cores_with_workers
-from .protocol import GRIPPER_CONVENTIONS, NUM_WAIT_STEPS, PROPRIO_ROTATIONS
+from .protocol import GRIPPER_CONVENTIONS, NOISE_SEEDINGS, NUM_WAIT_STEPS, PROPRIO_ROTATIONS
 from .run_records import RunStats, episode_record
 from .suites import TaskInfo
 from .worker import worker_main
@@ -53,12 +53,15 @@ class RunnerOptions:
     batch_wait_s: float = 0.0  # hold a batch up to this long for busy workers to join (slow policies)
     policy_batching: str = "per_sample"  # "per_sample": batch-invariant episodes; "batched": one call
     worker_threads: int | None = None  # threads per worker for the renderer etc. (None: cores // workers)
+    noise_seeding: str = "chunk"  # recorded with every episode (identity); the specs carry it to the workers
 
     def __post_init__(self) -> None:
         if self.policy_batching not in POLICY_BATCHING:
             raise ValueError(f"policy_batching {self.policy_batching!r}: expected one of {POLICY_BATCHING}")
         if self.workers < 1:
             raise ValueError(f"workers: expected >= 1, got {self.workers}")
+        if self.noise_seeding not in NOISE_SEEDINGS:
+            raise ValueError(f"noise_seeding {self.noise_seeding!r}: expected one of {NOISE_SEEDINGS}")
         if self.worker_threads is not None and self.worker_threads < 1:
             raise ValueError(f"worker_threads: expected >= 1 or null, got {self.worker_threads}")
         if self.gripper_convention not in GRIPPER_CONVENTIONS:

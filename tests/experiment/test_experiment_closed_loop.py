@@ -131,3 +131,25 @@ def test_the_second_grid_differs_from_the_first_only_in_its_declared_budget():
     for key in ("name", "docs_path"):
         assert v1.pop(key) != v2.pop(key)
     assert v1 == v2
+
+
+def test_the_episode_noise_variant_reevaluates_v2s_policies_beside_its_episodes():
+    """configs/experiment_libero_closed_loop_v2_noise_episode.yaml: v2 in everything but the seeding and the
+    document; it trains nothing new (v2's run directories) and writes its episodes and report beside v2's."""
+    pytest.importorskip("libero.libero")
+    from vla_lie_head.utils.config import to_dict
+
+    v2_cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml")
+    var_cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2_noise_episode.yaml")
+    v2, var = to_dict(v2_cfg), to_dict(var_cfg)
+    assert (v2["closed_loop"].pop("noise_seeding"), var["closed_loop"].pop("noise_seeding")) == ("chunk", "episode")
+    assert v2.pop("docs_path") != var.pop("docs_path") and v2 == var
+    a, b = make_plan(v2_cfg), make_plan(var_cfg)
+    assert [j.run_dir for j in a.train_jobs] == [j.run_dir for j in b.train_jobs]
+    ev_a, ev_b = a.eval_jobs[0], b.eval_jobs[0]
+    assert ev_a.out_dir.parent.name == "episodes" and ev_b.out_dir.parent.name == "episodes-noise-episode"
+    assert ev_a.name == ev_b.name  # the same policy id: the records' identity (noise_seeding) tells them apart
+    assert ev_b.command[-2:] == ["--set", "noise_seeding=episode"]
+    assert b.report_command[b.report_command.index("--out") + 1].endswith("report-noise-episode")
+    with pytest.raises(ValueError, match="closed_loop.noise_seeding: expected 'chunk' or 'episode'"):
+        load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml", ["closed_loop.noise_seeding=x"])

@@ -51,7 +51,8 @@ def test_the_same_job_again_has_nothing_to_run(tmp_path):
 
 
 @pytest.mark.parametrize("setting, new, old", [("max_steps", 9, "8"), ("proprio_rotation", "shortest", "'robosuite'"),
-                                               ("policy_batching", "batched", "'per_sample'")])
+                                               ("policy_batching", "batched", "'per_sample'"),
+                                               ("noise_seeding", "episode", "'chunk'")])
 def test_a_job_with_other_settings_is_refused_naming_the_setting(tmp_path, setting, new, old):
     _record_all(_job(tmp_path / "eval"))
     with pytest.raises(ValueError, match=rf"policy zero's records were made with {setting}={old}, this job has "
@@ -132,3 +133,22 @@ def test_merging_shards_of_two_experiments_under_one_id_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"policy id 'p': records disagree on policy_fingerprint"):
         merge_files([tmp_path / "s0.jsonl", tmp_path / "s1.jsonl"], tmp_path / "all.jsonl")
     assert not (tmp_path / "all.jsonl").exists()
+
+
+def test_records_from_before_noise_seeding_was_recorded_count_as_per_chunk(tmp_path):
+    """Every record written before ``noise_seeding`` existed was seeded per chunk: it resumes under 'chunk' and
+    is refused under 'episode' (a different experiment), and a report pools it with new per-chunk records."""
+    cfg = _job(tmp_path / "eval")
+    _record_all(cfg)
+    path = tmp_path / "eval" / "episodes.jsonl"
+    rec = json.loads(path.read_text())
+    assert rec["noise_seeding"] == "chunk"
+    old = {k: v for k, v in rec.items() if k != "noise_seeding"}
+    path.write_text(json.dumps(old) + "\n")
+    assert evaluate(cfg)["runs"] == [{"policy_id": "zero", "ran": 0, "skipped": 1}]
+    with pytest.raises(ValueError, match=r"made with noise_seeding='chunk' \(recorded by an older harness\), this job "
+                                         r"has 'episode'"):
+        evaluate(_job(tmp_path / "eval", noise_seeding="episode"))
+    check_consistent([("old", old), ("new", {**rec, "trial": 1})])
+    with pytest.raises(ValueError, match="records disagree on noise_seeding"):
+        check_consistent([("old", old), ("new", {**rec, "trial": 1, "noise_seeding": "episode"})])

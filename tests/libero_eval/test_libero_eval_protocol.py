@@ -207,3 +207,18 @@ def test_a_saved_policy_directory_loads_with_its_labels(tmp_path):
     chunk = validate_chunk(loaded.policy.predict_action_chunk(batch), 2)
     single = loaded.policy.predict_action_chunk({k: v[1:] for k, v in batch.items()})
     np.testing.assert_allclose(chunk[1], single[0], atol=1e-5)  # a batch does not change a sample's actions
+
+
+def test_episode_noise_seeding_gives_every_chunk_of_an_episode_the_same_seed():
+    """'chunk' (the default, every record before the option): a fresh seed per chunk; 'episode': chunk 0's seed
+    throughout, still distinct between trials; the worker rebuilds the spec from its fields."""
+    from libero_eval.env import EpisodeSpec
+
+    chunk = EpisodeSpec(0, "libero_10", 3, 5, 520)
+    episode = EpisodeSpec(0, "libero_10", 3, 5, 520, noise_seeding="episode")
+    assert len({chunk.noise_seed(k) for k in range(10)}) == 10
+    assert {episode.noise_seed(k) for k in range(10)} == {chunk.noise_seed(0)}
+    assert EpisodeSpec(0, "libero_10", 3, 6, 520, "episode").noise_seed(4) != episode.noise_seed(4)
+    assert EpisodeSpec(**episode.__dict__) == episode  # what the pool sends a worker
+    with pytest.raises(ValueError, match="noise_seeding 'trial': expected one of"):
+        EvalJobConfig(policies=["zero"], noise_seeding="trial")

@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 from vla_lie_head.utils.config import to_dict
 
-from .plan import ExperimentPlan, closed_loop_report_command
+from .plan import ExperimentPlan, closed_loop_report_command, closed_loop_report_dir, variant_suffix
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SECONDS_FILE = "training_seconds.json"
@@ -50,9 +50,10 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
         progress(f"{ev.name}: {' '.join(ev.command)}")
         t0 = time.perf_counter()
         subprocess.run(ev.command, check=True, cwd=REPO_ROOT)  # the harness resumes episode by episode
-        before = json.loads(eval_ledger.read_text()).get(ev.name, {}) if eval_ledger.is_file() else {}
+        key = f"{ev.name}{variant_suffix(plan.config)}"
+        before = json.loads(eval_ledger.read_text()).get(key, {}) if eval_ledger.is_file() else {}
         wall = float(before.get("wall_seconds", 0.0)) + time.perf_counter() - t0
-        _record(eval_ledger, ev.name, {"wall_seconds": wall})
+        _record(eval_ledger, key, {"wall_seconds": wall})
         # summed over invocations: a resumed evaluation adds what it ran (a re-run of a finished one, its start-up)
     if plan.grid:  # every cell evaluated so far (this block's and earlier blocks'), not only this block's
         evaluated = {name: path for name, path in plan.grid.items() if path.is_file()}
@@ -215,14 +216,15 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     """``docs/results_libero.md``: what ran, with which settings, what it cost, and the harness's report."""
     cfg = plan.config
     cl = cfg.closed_loop
-    report_md, report_json = plan.output_dir / "report" / "summary.md", plan.output_dir / "report" / "summary.json"
+    report = closed_loop_report_dir(cfg, plan.output_dir)
+    report_md, report_json = report / "summary.md", report / "summary.json"
     body = report_md.read_text() if report_md.is_file() else "(no report yet)\n"
     summary = json.loads(report_json.read_text()) if report_json.is_file() else {}
     body = body.replace("# LIBERO evaluation report", "## The harness's report", 1)
     out = Path(cfg.docs_path)
     missing = missing_cells(plan)
     curves = plot_learning_curves(plan, plan.output_dir / "learning_curves.png")
-    figures = [f"![success per head]({_relative(plan.output_dir / 'report' / 'summary.png', out)})"]
+    figures = [f"![success per head]({_relative(report / 'summary.png', out)})"]
     if curves is not None:
         figures.append(f"![learning curves]({_relative(curves, out)})")
     lines = [f"# Trained heads in the real simulator (issue 23): {cfg.name}", "",
@@ -235,7 +237,9 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"* {condition_text(cl.train_config, cfg.heads[0])}: `{cl.train_config}` (+ "
              f"{cl.train_overrides or 'no overrides'}), one policy per task x head x seed, trained on `{cl.data_dir}`",
              f"* {len(plan.grid)} policies in the grid, {len(plan.grid) * cl.trials_per_task * len(cl.eval_seeds)} "
-             "episodes planned", *grid_lines(plan, missing), "",
+             "episodes planned",
+             f"* sampler seeding in the simulator: {cl.noise_seeding} (`libero_eval.protocol.NOISE_SEEDINGS`: 'chunk', "
+             "a fresh noise seed per chunk; 'episode', one per episode)", *grid_lines(plan, missing), "",
              "## Cost (measured)", "", *cost_lines(plan), "", *training_lines(plan),
              *primary_lines(summary, complete=not missing), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]

@@ -73,6 +73,9 @@ class ClosedLoopConfig:
     # whole study's, so a block run later adds its cells to the same table.
     only_tasks: list[int] = field(default_factory=list)
     only_seeds: list[int] = field(default_factory=list)
+    # The harness's sampler seeding (libero_eval.protocol.NOISE_SEEDINGS). Another value than "chunk" evaluates
+    # the same trained policies again, into episodes-noise-<value>/ and report-noise-<value>/ beside the default's.
+    noise_seeding: str = "chunk"
 
     def __post_init__(self) -> None:
         if not self.tasks or len(set(self.tasks)) != len(self.tasks):
@@ -80,6 +83,8 @@ class ClosedLoopConfig:
         if not set(self.only_tasks) <= set(self.tasks):
             raise ValueError(f"closed_loop.only_tasks: expected a subset of closed_loop.tasks {self.tasks}, "
                              f"got {self.only_tasks}")
+        if self.noise_seeding not in ("chunk", "episode"):
+            raise ValueError(f"closed_loop.noise_seeding: expected 'chunk' or 'episode', got {self.noise_seeding!r}")
         if self.trials_per_task < 1 or self.eval_workers < 1:
             raise ValueError("closed_loop.trials_per_task and closed_loop.eval_workers must be >= 1")
 

@@ -148,6 +148,7 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
     """Per task x head x seed: train on that task's demos, evaluate on that task's official initial states."""
     cl = cfg.closed_loop
     runs, out = Path(cfg.runs_dir) / cfg.name, Path(cfg.output_dir) / cfg.name  # (a) and (b) side by side
+    variant = variant_suffix(cfg)
     if not set(cl.only_seeds) <= set(cfg.seeds):
         raise ValueError(f"closed_loop.only_seeds: expected a subset of seeds {cfg.seeds}, got {cl.only_seeds}")
     train_jobs, eval_jobs, grid = [], [], {}
@@ -156,7 +157,7 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
         for head in cfg.heads:
             for seed in cfg.seeds:
                 job = TrainJob(head, seed, runs / f"t{task_id}-{head}-seed{seed}", [], task=f"t{task_id}")
-                grid[job.name] = out / "episodes" / job.name / "episodes.jsonl"
+                grid[job.name] = out / f"episodes{variant}" / job.name / "episodes.jsonl"
                 if not in_block(cl, task_id, seed):
                     continue
                 job.command = [sys.executable, "scripts/finetune.py", "--config", cl.train_config, "--head", head,
@@ -165,18 +166,19 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
                                "--set", f"data.stats_dir={job.run_dir / 'data_statistics'}",
                                "--set", "run.progress_bar=false", *cl.train_overrides]
                 train_jobs.append(job)
-                eval_out = out / "episodes" / job.name
+                eval_out = out / f"episodes{variant}" / job.name
                 eval_cmd = [sys.executable, "scripts/eval_libero.py", "--policy", str(job.policy_dir),
                             "--suite", cl.suite, "--tasks", str(task_id), "--seeds", *map(str, cl.eval_seeds),
                             "--trials-per-task", str(cl.trials_per_task), "--workers", str(cl.eval_workers),
-                            "--name", job.name, "--group", head, "--training-seed", str(seed), "--out", str(eval_out)]
+                            "--name", job.name, "--group", head, "--training-seed", str(seed), "--out", str(eval_out),
+                            "--set", f"noise_seeding={cl.noise_seeding}"]
                 eval_jobs.append(EvalJob(job.name, job.policy_dir, cl.trials_per_task * len(cl.eval_seeds),
                                          eval_out, eval_cmd))
     planned = {j.name for j in eval_jobs}
     report = closed_loop_report_command(cfg, {n: p for n, p in grid.items() if n in planned or p.is_file()}, out)
     outputs = [f"{j.policy_dir}/ (policy directory)" for j in train_jobs]
     outputs += [f"{j.out_dir}/episodes.jsonl ({j.episodes} episodes)" for j in eval_jobs]
-    outputs += [str(out / "report" / n) for n in ("summary.md", "summary.json", "summary.png")]
+    outputs += [str(closed_loop_report_dir(cfg, out) / n) for n in ("summary.md", "summary.json", "summary.png")]
     if cfg.docs_path:
         outputs.append(cfg.docs_path)
     return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report, grid)
@@ -191,7 +193,19 @@ def closed_loop_report_command(cfg: ExperimentConfig, episodes: dict[str, Path],
     """The harness's report over the given cells' episode files (every cell evaluated so far, any block)."""
     heads = cfg.heads
     compare = [arg for a, b in cfg.closed_loop.comparisons if a in heads and b in heads for arg in ("--compare", a, b)]
-    return [sys.executable, "scripts/report.py", *map(str, episodes.values()), "--out", str(out / "report"), *compare]
+    return [sys.executable, "scripts/report.py", *map(str, episodes.values()), "--out",
+            str(closed_loop_report_dir(cfg, out)), *compare]
+
+
+def variant_suffix(cfg: ExperimentConfig) -> str:
+    """'' for the harness's default sampler seeding, else ``-noise-<mode>``: a re-evaluation of the same trained
+    policies keeps its episodes and report beside the default's (its records carry their own identity)."""
+    mode = cfg.closed_loop.noise_seeding
+    return "" if mode == "chunk" else f"-noise-{mode}"
+
+
+def closed_loop_report_dir(cfg: ExperimentConfig, out: Path) -> Path:
+    return out / f"report{variant_suffix(cfg)}"
 
 
 def make_plan(cfg: ExperimentConfig, quick: bool = False) -> ExperimentPlan:
