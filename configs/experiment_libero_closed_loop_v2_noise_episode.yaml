@@ -32,3 +32,4 @@ closed_loop:
   only_tasks: []
   only_seeds: []
   noise_seeding: episode
+  exploratory: true         # added after seeing results: the document says so over its head comparisons

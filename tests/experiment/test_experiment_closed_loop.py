@@ -58,6 +58,8 @@ def test_holm_adjusts_the_bootstrap_p_values_together():
     assert "| 0.01 | 0.02 | differ |" in text and "| 0.03 | 0.03 | differ |" in text
     rows[1]["p_bootstrap"] = 0.3
     assert "| 0.3 | 0.3 | no evidence of a difference |" in "\n".join(primary_lines({"seed_level": rows}))
+    explored = "\n".join(primary_lines({"seed_level": rows}, exploratory=True))
+    assert "EXPLORATORY" in explored and "pre-registered)" not in explored
 
 
 def test_the_condition_is_named_from_the_training_config():
@@ -104,19 +106,30 @@ def test_the_training_table_states_each_runs_plateau_by_the_studys_rule(tmp_path
         f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", f"docs_path={tmp_path}/docs/results_libero.md",
         "closed_loop.only_tasks=[0]", "closed_loop.only_seeds=[0]"])
     plan = make_plan(cfg)
-    curves = {"t0-l1-seed0": [0.8, 0.4, 0.2, 0.1, 0.099], "t0-lie-seed0": [0.8, 0.4, 0.2, 0.1, 0.08]}
+    from vla_lie_head.policy_dir import POLICY_FILES
+
+    curves = {"t0-l1-seed0": [0.8, 0.4, 0.2, 0.1, 0.099], "t0-lie-seed0": [0.8, 0.4, 0.2, 0.1, 0.08],
+              "t0-euclidean-seed0": [0.8, 0.5]}  # still training: no policy directory yet
     for job in plan.train_jobs:
         if job.name in curves:
             job.run_dir.mkdir(parents=True)
             lines = [json.dumps({"step": 1000 * i, "split": "val", "val/action_l1": v})
                      for i, v in enumerate(curves[job.name])]
             (job.run_dir / "metrics.jsonl").write_text("\n".join(lines) + "\n")
+            if job.name != "t0-euclidean-seed0":
+                job.policy_dir.mkdir(parents=True)
+                for name in POLICY_FILES:
+                    (job.policy_dir / name).write_text("{}")
     plan.output_dir.mkdir(parents=True)
     (plan.output_dir / SECONDS_FILE).write_text(json.dumps({"t0-l1-seed0": {"seconds": 141.8, "threads": 1}}))
     text = "\n".join(training_lines(plan))
     assert "| t0-l1-seed0 | 4000 | 0.8000 -> 0.0990 | -1.0% | yes | 142 |" in text  # 0.1 at step 3000 -> 0.099
     assert "| t0-lie-seed0 | 4000 | 0.8000 -> 0.0800 | -20.0% | no | - |" in text
-    assert "t0-euclidean-seed0" not in text  # not trained: no row
+    assert "t0-euclidean-seed0" not in text  # not finished: no row
+    later = make_plan(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", [
+        f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", "closed_loop.only_tasks=[0]",
+        "closed_loop.only_seeds=[1]"]))
+    assert "| t0-lie-seed0 | 4000 |" in "\n".join(training_lines(later))  # a later block's document keeps them
 
 
 def test_the_second_grid_differs_from_the_first_only_in_its_declared_budget():
@@ -143,6 +156,7 @@ def test_the_episode_noise_variant_reevaluates_v2s_policies_beside_its_episodes(
     var_cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2_noise_episode.yaml")
     v2, var = to_dict(v2_cfg), to_dict(var_cfg)
     assert (v2["closed_loop"].pop("noise_seeding"), var["closed_loop"].pop("noise_seeding")) == ("chunk", "episode")
+    assert (v2["closed_loop"].pop("exploratory"), var["closed_loop"].pop("exploratory")) == (False, True)
     assert v2.pop("docs_path") != var.pop("docs_path") and v2 == var
     a, b = make_plan(v2_cfg), make_plan(var_cfg)
     assert [j.run_dir for j in a.train_jobs] == [j.run_dir for j in b.train_jobs]
@@ -153,3 +167,30 @@ def test_the_episode_noise_variant_reevaluates_v2s_policies_beside_its_episodes(
     assert b.report_command[b.report_command.index("--out") + 1].endswith("report-noise-episode")
     with pytest.raises(ValueError, match="closed_loop.noise_seeding: expected 'chunk' or 'episode'"):
         load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml", ["closed_loop.noise_seeding=x"])
+
+
+def test_training_results_reach_the_ledger_as_each_run_ends_and_a_resumed_run_says_so(tmp_path):
+    """``run_training(on_result=...)`` hands over each result when its run ends (not when all have), so a crash of
+    a later run keeps the earlier one's seconds; a run continued from a checkpoint is marked resumed."""
+    import sys
+
+    from vla_lie_head.experiment.plan import ExperimentPlan, TrainJob
+    from vla_lie_head.experiment.runner import run_training
+    from vla_lie_head.policy_dir import POLICY_FILES
+
+    def job(name: str, seconds: float) -> TrainJob:
+        run = tmp_path / "runs" / name
+        script = (f"import time, pathlib; time.sleep({seconds}); p = pathlib.Path({str(run / 'policy')!r}); "
+                  f"p.mkdir(parents=True, exist_ok=True); [(p / n).write_text('{{}}') for n in {list(POLICY_FILES)!r}]")
+        return TrainJob("l1", 0, run, [sys.executable, "-c", script], task=name)
+
+    fast, slow = job("t0", 0.0), job("t1", 3.0)
+    (slow.run_dir / "checkpoints" / "step_00000010").mkdir(parents=True)  # an interrupted run: it resumes
+    cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", ["parallel_jobs=2"])
+    plan = ExperimentPlan(cfg, False, [slow, fast], [], tmp_path / "out")
+    seen: list[tuple[str, bool]] = []
+    results = run_training(plan, progress=lambda _msg: None,
+                           on_result=lambda r: seen.append((r["name"], fast.done() and not slow.done())))
+    assert seen[0] == ("t0-l1-seed0", True)  # the fast run was handed over while the slow one still ran
+    assert [r["name"] for r in results] == ["t1-l1-seed0", "t0-l1-seed0"]  # returned in the plan's order
+    assert [r["resumed"] for r in results] == [True, False] and all(r["status"] == "ok" for r in results)

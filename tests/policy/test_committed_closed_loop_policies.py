@@ -1,5 +1,5 @@
-"""The condition-(a) policies committed under results/libero_closed_loop/policies (the README's one-liner
-evaluates one): each still loads through the harness's loader and answers a privileged-state batch."""
+"""The condition-(a) policies committed under results/libero_closed_loop*/policies (the README's one-liners
+evaluate them): each still loads through the harness's loader and answers a privileged-state batch."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[2]
-COMMITTED = sorted((ROOT / "results" / "libero_closed_loop" / "policies").glob("*/config.json"))
+COMMITTED = sorted((ROOT / "results").glob("libero_closed_loop*/policies/*/config.json"))
 
 
 @pytest.mark.parametrize("config", COMMITTED, ids=[p.parent.name for p in COMMITTED])
@@ -27,4 +27,4 @@ def test_a_committed_closed_loop_policy_loads_and_answers(config):
 
 def test_the_readme_names_a_committed_policy():
     readme = (ROOT / "README.md").read_text()
-    assert COMMITTED and any(f"results/libero_closed_loop/policies/{p.parent.name}" in readme for p in COMMITTED)
+    assert COMMITTED and any(p.parent.relative_to(ROOT).as_posix() in readme for p in COMMITTED)

@@ -7,6 +7,10 @@ mid-episode, which no demonstration does. This measures the split; the harness's
 protocol-side answer. A deterministic head (l1) has a minority share of 0.
 
     python -m vla_lie_head.experiment.chunk_modes runs/libero_closed_loop_v2/t0-euclidean-seed0 --states 5
+
+``--errors`` adds each action dimension's signed and absolute error of one seeded chunk per held-out sample (the
+run's validation demos): the demos are top-down, so roll / pitch errors are tilt the policy adds, which a closed
+loop integrates step after step.
 """
 
 from __future__ import annotations
@@ -45,17 +49,8 @@ def first_state_splits(run_dir: str | Path, states: int = 5, samples: int = 32) 
     """For the first ``states`` training demos of a closed-loop run: the split of ``samples`` seeded chunks'
     summed xy displacement (the policy's raw actions, the run's own data and statistics)."""
     import torch
-    import yaml
 
-    from libero_eval.policies import load_policy
-    from vla_lie_head.training.config import TrainConfig
-    from vla_lie_head.training.data_setup import build_datasets
-    from vla_lie_head.utils.config import from_dict
-
-    run = Path(run_dir)
-    cfg = from_dict(TrainConfig, yaml.safe_load((run / "train_config.yaml").read_text()))
-    train_ds, _, _ = build_datasets(cfg, say=lambda _msg: None)
-    policy = load_policy(str(run / "policy")).policy
+    train_ds, _, policy = _run_parts(run_dir)
     firsts = [i for i in range(len(train_ds)) if train_ds[i]["timestep"] == 0][:states]
     out = []
     with torch.inference_mode():
@@ -72,15 +67,50 @@ def first_state_splits(run_dir: str | Path, states: int = 5, samples: int = 32) 
     return out
 
 
+def _run_parts(run_dir: str | Path):
+    import yaml
+
+    from libero_eval.policies import load_policy
+    from vla_lie_head.training.config import TrainConfig
+    from vla_lie_head.training.data_setup import build_datasets
+    from vla_lie_head.utils.config import from_dict
+
+    run = Path(run_dir)
+    cfg = from_dict(TrainConfig, yaml.safe_load((run / "train_config.yaml").read_text()))
+    train_ds, val_ds, _ = build_datasets(cfg, say=lambda _msg: None)
+    return train_ds, val_ds, load_policy(str(run / "policy")).policy
+
+
+def held_out_errors(run_dir: str | Path, samples: int = 256) -> dict[str, list[float]]:
+    """Per action dimension (x y z roll pitch yaw, raw units), the mean signed and mean absolute error of one
+    seeded chunk against the demo's, over ``samples`` evenly spaced validation samples."""
+    import torch
+
+    _, val_ds, policy = _run_parts(run_dir)
+    picks = [val_ds[i] for i in range(0, len(val_ds), max(1, len(val_ds) // samples))][:samples]
+    proprio = np.stack([s["proprio"].numpy() for s in picks]).astype(np.float32)
+    truth = np.stack([s["actions"].numpy() for s in picks])
+    with torch.inference_mode():
+        pred = policy.predict_chunk(None, proprio, [picks[0]["instruction"]] * len(picks),
+                                    seeds=list(range(len(picks)))).numpy()
+    err = pred[:, :, :6] - truth[:, :, :6]
+    return {"dims": ["x", "y", "z", "roll", "pitch", "yaw"], "samples": len(picks),
+            "mean_signed": err.mean(axis=(0, 1)).tolist(), "mean_abs": np.abs(err).mean(axis=(0, 1)).tolist()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run_dir")
     parser.add_argument("--states", type=int, default=5)
     parser.add_argument("--samples", type=int, default=32)
+    parser.add_argument("--errors", action="store_true", help="also the held-out per-dimension action errors")
     args = parser.parse_args()
     rows = first_state_splits(args.run_dir, args.states, args.samples)
-    print(json.dumps({"run": args.run_dir, "samples": args.samples, "states": rows,
-                      "mean_minority_share": float(np.mean([r["minority_share"] for r in rows]))}, indent=1))
+    out = {"run": args.run_dir, "samples": args.samples, "states": rows,
+           "mean_minority_share": float(np.mean([r["minority_share"] for r in rows]))}
+    if args.errors:
+        out["held_out_errors"] = held_out_errors(args.run_dir)
+    print(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":

@@ -39,9 +39,16 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
     from .runner import run_training
 
     ledger = plan.output_dir / SECONDS_FILE
-    for res in run_training(plan, progress):
-        if res["status"] == "ok":
-            _record(ledger, res["name"], {"seconds": res["seconds"], "threads": res.get("threads")})
+    used = _torch_threads(plan)
+
+    def record_training(res: dict[str, Any]) -> None:
+        if res["status"] != "ok":
+            return
+        entry = {"seconds": res["seconds"], "threads": used or res.get("threads")}
+        # resumed from a checkpoint: the seconds are this invocation's, the interrupted part's were never recorded
+        _record(ledger, res["name"], {**entry, "resumed": True} if res.get("resumed") else entry)
+
+    run_training(plan, progress, on_result=record_training)  # recorded as each run ends
     failed = [j.name for j in plan.train_jobs if not j.done()]
     if failed:
         raise RuntimeError(f"training failed for {failed}; see their logs beside the run directories")
@@ -62,6 +69,15 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
         path = write_closed_loop_doc(plan)
         progress(f"wrote {path}")
     return plan.output_dir
+
+
+def _torch_threads(plan: ExperimentPlan) -> int | None:
+    """The threads each training run computes with: its config's ``run.num_threads`` when set (the runner's
+    per-job share of the cores is then only an upper bound, and would overstate the CPU-hours)."""
+    from vla_lie_head.training import build_train_config
+
+    cl = plan.config.closed_loop
+    return build_train_config(cl.train_config, head=plan.config.heads[0], overrides=list(cl.train_overrides)).run.num_threads
 
 
 def missing_cells(plan: ExperimentPlan) -> list[str]:
@@ -116,16 +132,18 @@ def training_lines(plan: ExperimentPlan) -> list[str]:
     ledger = plan.output_dir / SECONDS_FILE
     seconds = json.loads(ledger.read_text()) if ledger.is_file() else {}
     rows = []
-    for job in plan.train_jobs:
-        curve = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.run_dir.is_dir() else []
+    for job in plan.grid_jobs or plan.train_jobs:  # every cell trained so far, not only this block's
+        curve = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.done() else []
         if not curve:
             continue
         change = plateau_change(curve, key="val/action_l1")
         plateau = "-" if change != change else ("yes" if abs(change) <= PLATEAU_TOLERANCE else "no")
-        wall = seconds.get(job.name, {}).get("seconds")
+        entry = seconds.get(job.name, {})
+        wall = entry.get("seconds")
+        wall_text = "-" if wall is None else f"{wall:.0f}" + (" (resumed: the last part only)" if entry.get("resumed") else "")
         rows.append(f"| {job.name} | {curve[-1]['step']} | {curve[0]['val/action_l1']:.4f} -> "
                     f"{curve[-1]['val/action_l1']:.4f} | {100 * change:+.1f}% | {plateau} | "
-                    f"{'-' if wall is None else f'{wall:.0f}'} |")
+                    f"{wall_text} |")
     if not rows:
         return []
     return ["## Training (measured)", "",
@@ -143,13 +161,17 @@ PLAN = ("The analysis, written before the final runs: the primary outcome is the
         "everything per task is exploratory.")
 
 
-def primary_lines(summary: dict[str, Any], alpha: float = 0.05, complete: bool = True) -> list[str]:
+def primary_lines(summary: dict[str, Any], alpha: float = 0.05, complete: bool = True,
+                  exploratory: bool = False) -> list[str]:
     """The pre-registered head comparisons with Holm-adjusted p-values (from the report's seed-level rows);
-    while cells of the grid are missing (``complete`` False) the rows are interim and carry no verdict."""
+    while cells of the grid are missing (``complete`` False) the rows are interim and carry no verdict. An
+    ``exploratory`` grid (one added after seeing results) gets the same table under a title that says so."""
     from vla_lie_head.study.stats import holm
 
     rows = [r for r in summary.get("seed_level") or [] if "p_bootstrap" in r]
-    lines = ["## Primary analysis (pre-registered)", "", PLAN.format(alpha=alpha), ""]
+    lines = (["## Head comparisons (EXPLORATORY: this grid was added after seeing results; its config says why)", "",
+              "The same tests as the pre-registered plan, read as exploration, not as its primary analysis.", ""]
+             if exploratory else ["## Primary analysis (pre-registered)", "", PLAN.format(alpha=alpha), ""])
     if not rows:
         return lines + ["(no comparison with every trained model of both heads yet)", ""]
     adjusted = holm([r["p_bootstrap"] for r in rows])
@@ -179,8 +201,8 @@ def plot_learning_curves(plan: ExperimentPlan, path: Path) -> Path | None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     drawn = set()
-    for job in plan.train_jobs:
-        rows = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.run_dir.is_dir() else []
+    for job in plan.grid_jobs or plan.train_jobs:  # every cell trained so far, not only this block's
+        rows = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.done() else []
         if not rows:
             continue
         ax.plot([r["step"] for r in rows], [r["val/action_l1"] for r in rows], color=HEAD_COLOURS.get(job.head),
@@ -241,7 +263,7 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"* sampler seeding in the simulator: {cl.noise_seeding} (`libero_eval.protocol.NOISE_SEEDINGS`: 'chunk', "
              "a fresh noise seed per chunk; 'episode', one per episode)", *grid_lines(plan, missing), "",
              "## Cost (measured)", "", *cost_lines(plan), "", *training_lines(plan),
-             *primary_lines(summary, complete=not missing), *figures, "", body,
+             *primary_lines(summary, complete=not missing, exploratory=cl.exploratory), *figures, "", body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))

@@ -76,6 +76,7 @@ class ClosedLoopConfig:
     # The harness's sampler seeding (libero_eval.protocol.NOISE_SEEDINGS). Another value than "chunk" evaluates
     # the same trained policies again, into episodes-noise-<value>/ and report-noise-<value>/ beside the default's.
     noise_seeding: str = "chunk"
+    exploratory: bool = False  # a grid added after seeing results: the document titles its comparisons so
 
     def __post_init__(self) -> None:
         if not self.tasks or len(set(self.tasks)) != len(self.tasks):

@@ -57,6 +57,7 @@ class ExperimentPlan:
     outputs: list[str] = field(default_factory=list)
     report_command: list[str] | None = None
     grid: dict[str, Path] = field(default_factory=dict)  # closed loop: every cell's episodes file, run or not
+    grid_jobs: list[TrainJob] = field(default_factory=list)  # closed loop: every cell's training, this block's or not
 
     def describe(self) -> str:
         """Human-readable plan: every command that would run, in order, and the expected outputs."""
@@ -151,13 +152,14 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
     variant = variant_suffix(cfg)
     if not set(cl.only_seeds) <= set(cfg.seeds):
         raise ValueError(f"closed_loop.only_seeds: expected a subset of seeds {cfg.seeds}, got {cl.only_seeds}")
-    train_jobs, eval_jobs, grid = [], [], {}
+    train_jobs, eval_jobs, grid, grid_jobs = [], [], {}, []
     for task_id in cl.tasks:
         data_file = closed_loop_data_file(cfg, task_id)
         for head in cfg.heads:
             for seed in cfg.seeds:
                 job = TrainJob(head, seed, runs / f"t{task_id}-{head}-seed{seed}", [], task=f"t{task_id}")
                 grid[job.name] = out / f"episodes{variant}" / job.name / "episodes.jsonl"
+                grid_jobs.append(job)
                 if not in_block(cl, task_id, seed):
                     continue
                 job.command = [sys.executable, "scripts/finetune.py", "--config", cl.train_config, "--head", head,
@@ -181,7 +183,7 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
     outputs += [str(closed_loop_report_dir(cfg, out) / n) for n in ("summary.md", "summary.json", "summary.png")]
     if cfg.docs_path:
         outputs.append(cfg.docs_path)
-    return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report, grid)
+    return ExperimentPlan(cfg, False, train_jobs, eval_jobs, out, outputs, report, grid, grid_jobs)
 
 
 def in_block(cl, task_id: int, seed: int) -> bool:

@@ -13,7 +13,7 @@ import os
 import platform
 import subprocess
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import torch
@@ -36,7 +36,8 @@ def _run_train_job(job: TrainJob, threads: int) -> dict:
         return {"name": job.name, "status": "done-before", "seconds": 0.0}
     job.run_dir.parent.mkdir(parents=True, exist_ok=True)
     cmd = list(job.command)
-    if (job.run_dir / "checkpoints").is_dir() and any((job.run_dir / "checkpoints").iterdir()):
+    resumed = (job.run_dir / "checkpoints").is_dir() and any((job.run_dir / "checkpoints").iterdir())
+    if resumed:
         cmd.append("--resume")  # an interrupted run continues from its last checkpoint
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     log_path = job.run_dir.with_suffix(".log")
@@ -45,11 +46,12 @@ def _run_train_job(job: TrainJob, threads: int) -> dict:
         proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO_ROOT)
     seconds = time.perf_counter() - t0
     status = "ok" if proc.returncode == 0 and job.done() else f"failed (exit {proc.returncode}, log {log_path})"
-    return {"name": job.name, "status": status, "seconds": seconds, "threads": threads}
+    return {"name": job.name, "status": status, "seconds": seconds, "threads": threads, "resumed": resumed}
 
 
-def run_training(plan: ExperimentPlan, progress=print) -> list[dict]:
-    """All training jobs, ``parallel_jobs`` at a time, each with its share of the cores."""
+def run_training(plan: ExperimentPlan, progress=print, on_result=None) -> list[dict]:
+    """All training jobs, ``parallel_jobs`` at a time, each with its share of the cores; ``on_result`` sees each
+    job's result as soon as it ends (a ledger written then survives a crash of the jobs still running)."""
     workers = max(1, plan.config.parallel_jobs)
     threads = max(1, (os.cpu_count() or 1) // workers)
     todo = [j for j in plan.train_jobs if not j.done()]
@@ -57,10 +59,15 @@ def run_training(plan: ExperimentPlan, progress=print) -> list[dict]:
              f"{len(todo)} to run, {workers} at a time")
     results = []
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        for res in pool.map(lambda j: _run_train_job(j, threads), plan.train_jobs):
+        futures = [pool.submit(_run_train_job, j, threads) for j in plan.train_jobs]
+        for future in as_completed(futures):
+            res = future.result()
             progress(f"  {res['name']}: {res['status']} ({res['seconds']:.0f} s)")
+            if on_result is not None:
+                on_result(res)
             results.append(res)
-    return results
+    order = {j.name: i for i, j in enumerate(plan.train_jobs)}
+    return sorted(results, key=lambda r: order[r["name"]])
 
 
 def _training_cost(run_dir: Path) -> dict:
