@@ -5,11 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from vla_lie_head.contract import GRIPPER_CONVENTIONS, PROPRIO_ROTATIONS
+from vla_lie_head.contract import GRIPPER_CONVENTIONS, NOISE_SEEDINGS, PROPRIO_ROTATIONS
 from vla_lie_head.cluster.config import ClusterConfig
 from vla_lie_head.utils.config import apply_overrides, from_dict, load_yaml
 
-from .protocol import NOISE_SEEDINGS
 from .results import CRASH_MODES
 from .suites import check_suite
 

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from vla_lie_head.contract import ACTION_DIM, DEFAULT_SHAPES
+from vla_lie_head.contract import NOISE_SEEDINGS as _NOISE_SEEDINGS
 from vla_lie_head.processor import (  # noqa: F401  (re-exported: the harness's names for the processor's)
     CAMERA_KEYS,
     GRIPPER_CONVENTIONS,
@@ -53,12 +54,9 @@ def chunk_noise_seed(eval_seed: int, suite: str, task_id: int, trial: int, chunk
     return derive_seed("noise", int(eval_seed), suite, int(task_id), int(trial), int(chunk_index))
 
 
-# How the sampler seeds of an episode's chunks relate. "chunk": a fresh seed per chunk (every chunk an independent
-# draw). "episode": one seed for every chunk of the episode -- the same initial noise at every call, so a sampler
-# that is a continuous map from (observation, noise) to a chunk keeps choosing the same mode of a multimodal
-# action distribution as the observation evolves, as a demonstrator commits to one mode per episode. A
-# deterministic policy (l1) gives the same episode under both.
-NOISE_SEEDINGS = ("chunk", "episode")
+# How the sampler seeds of an episode's chunks relate (vla_lie_head.contract.NOISE_SEEDINGS, where a config can
+# read it without torch): "chunk", a fresh seed per chunk; "episode", chunk 0's seed for every chunk.
+NOISE_SEEDINGS = _NOISE_SEEDINGS
 
 
 # The harness's names for the processor's environment side (vla_lie_head.processor), kept for its callers.

@@ -29,6 +29,11 @@ CAMERA_NAMES = ("agentview", "wrist")
 # rotation is formed (robosuite's quat2axisangle, or the shortest axis-angle); vla_lie_head.processor applies them.
 GRIPPER_CONVENTIONS = ("libero", "oft")
 PROPRIO_ROTATIONS = ("robosuite", "shortest")
+# How the harness seeds a policy's sampler over an episode's chunks: "chunk", a fresh seed per chunk (every chunk
+# an independent draw; the default and every record made before the option); "episode", one seed for every chunk,
+# so a sampler that maps (observation, noise) continuously keeps choosing the same mode as the observation evolves.
+# A deterministic policy (l1) gives the same episode under both.
+NOISE_SEEDINGS = ("chunk", "episode")
 
 
 class ShapeMismatch(ValueError):

@@ -165,7 +165,7 @@ def test_the_episode_noise_variant_reevaluates_v2s_policies_beside_its_episodes(
     assert ev_a.name == ev_b.name  # the same policy id: the records' identity (noise_seeding) tells them apart
     assert ev_b.command[-2:] == ["--set", "noise_seeding=episode"]
     assert b.report_command[b.report_command.index("--out") + 1].endswith("report-noise-episode")
-    with pytest.raises(ValueError, match="closed_loop.noise_seeding: expected 'chunk' or 'episode'"):
+    with pytest.raises(ValueError, match=r"closed_loop.noise_seeding: expected one of \('chunk', 'episode'\)"):
         load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml", ["closed_loop.noise_seeding=x"])
 
 

@@ -84,8 +84,10 @@ class ClosedLoopConfig:
         if not set(self.only_tasks) <= set(self.tasks):
             raise ValueError(f"closed_loop.only_tasks: expected a subset of closed_loop.tasks {self.tasks}, "
                              f"got {self.only_tasks}")
-        if self.noise_seeding not in ("chunk", "episode"):
-            raise ValueError(f"closed_loop.noise_seeding: expected 'chunk' or 'episode', got {self.noise_seeding!r}")
+        from vla_lie_head.contract import NOISE_SEEDINGS
+
+        if self.noise_seeding not in NOISE_SEEDINGS:
+            raise ValueError(f"closed_loop.noise_seeding: expected one of {NOISE_SEEDINGS}, got {self.noise_seeding!r}")
         if self.trials_per_task < 1 or self.eval_workers < 1:
             raise ValueError("closed_loop.trials_per_task and closed_loop.eval_workers must be >= 1")
 
