@@ -45,17 +45,18 @@ def two_direction_split(angles_deg: np.ndarray, min_separation_deg: float = 30.0
             "minority_share": minority}
 
 
-def first_state_splits(run_dir: str | Path, states: int = 5, samples: int = 32) -> list[dict[str, Any]]:
+def first_state_splits(parts: tuple, states: int = 5, samples: int = 32) -> list[dict[str, Any]]:
     """For the first ``states`` training demos of a closed-loop run: the split of ``samples`` seeded chunks'
-    summed xy displacement (the policy's raw actions, the run's own data and statistics)."""
+    summed xy displacement (the policy's raw actions, the run's own data and statistics); ``parts`` from
+    :func:`load_run`."""
     import torch
 
-    train_ds, _, policy = _run_parts(run_dir)
-    firsts = [i for i in range(len(train_ds)) if train_ds[i]["timestep"] == 0][:states]
+    train_ds, _, policy = parts
+    firsts = np.flatnonzero(train_ds._t == 0)[:states]  # each demo's first sample, without reading any
     out = []
     with torch.inference_mode():
         for i in firsts:
-            sample = train_ds[i]
+            sample = train_ds[int(i)]
             proprio = np.repeat(sample["proprio"].numpy()[None].astype(np.float32), samples, axis=0)
             chunks = policy.predict_chunk(None, proprio, [sample["instruction"]] * samples,
                                           seeds=list(range(samples))).numpy()
@@ -67,7 +68,8 @@ def first_state_splits(run_dir: str | Path, states: int = 5, samples: int = 32) 
     return out
 
 
-def _run_parts(run_dir: str | Path):
+def load_run(run_dir: str | Path) -> tuple:
+    """(train dataset, validation dataset, policy) of a closed-loop run: built once, read by both measurements."""
     import yaml
 
     from libero_eval.policies import load_policy
@@ -81,12 +83,12 @@ def _run_parts(run_dir: str | Path):
     return train_ds, val_ds, load_policy(str(run / "policy")).policy
 
 
-def held_out_errors(run_dir: str | Path, samples: int = 256) -> dict[str, list[float]]:
+def held_out_errors(parts: tuple, samples: int = 256) -> dict[str, list[float]]:
     """Per action dimension (x y z roll pitch yaw, raw units), the mean signed and mean absolute error of one
     seeded chunk against the demo's, over ``samples`` evenly spaced validation samples."""
     import torch
 
-    _, val_ds, policy = _run_parts(run_dir)
+    _, val_ds, policy = parts
     picks = [val_ds[i] for i in range(0, len(val_ds), max(1, len(val_ds) // samples))][:samples]
     proprio = np.stack([s["proprio"].numpy() for s in picks]).astype(np.float32)
     truth = np.stack([s["actions"].numpy() for s in picks])
@@ -105,11 +107,12 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=32)
     parser.add_argument("--errors", action="store_true", help="also the held-out per-dimension action errors")
     args = parser.parse_args()
-    rows = first_state_splits(args.run_dir, args.states, args.samples)
+    parts = load_run(args.run_dir)
+    rows = first_state_splits(parts, args.states, args.samples)
     out = {"run": args.run_dir, "samples": args.samples, "states": rows,
            "mean_minority_share": float(np.mean([r["minority_share"] for r in rows]))}
     if args.errors:
-        out["held_out_errors"] = held_out_errors(args.run_dir)
+        out["held_out_errors"] = held_out_errors(parts)
     print(json.dumps(out, indent=1))
 
 
