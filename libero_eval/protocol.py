@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from vla_lie_head.contract import ACTION_DIM, DEFAULT_SHAPES
-from vla_lie_head.contract import NOISE_SEEDINGS as _NOISE_SEEDINGS
+from vla_lie_head.contract import NOISE_SEEDINGS  # noqa: F401  (re-exported; owned there, torch-free)
 from vla_lie_head.processor import (  # noqa: F401  (re-exported: the harness's names for the processor's)
     CAMERA_KEYS,
     GRIPPER_CONVENTIONS,
@@ -52,11 +52,6 @@ def env_seed(eval_seed: int, suite: str, task_id: int, trial: int) -> int:
 def chunk_noise_seed(eval_seed: int, suite: str, task_id: int, trial: int, chunk_index: int) -> int:
     """The policy's sampler seed for one chunk of one episode."""
     return derive_seed("noise", int(eval_seed), suite, int(task_id), int(trial), int(chunk_index))
-
-
-# How the sampler seeds of an episode's chunks relate (vla_lie_head.contract.NOISE_SEEDINGS, where a config can
-# read it without torch): "chunk", a fresh seed per chunk; "episode", chunk 0's seed for every chunk.
-NOISE_SEEDINGS = _NOISE_SEEDINGS
 
 
 # The harness's names for the processor's environment side (vla_lie_head.processor), kept for its callers.

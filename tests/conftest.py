@@ -16,6 +16,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
+from tests.xdist_groups import group_of  # noqa: E402
+
 torch.set_num_threads(1)
 
 
@@ -26,8 +28,7 @@ def _group(item) -> str:
     marker = item.get_closest_marker("xdist_group")
     if marker is not None:
         return marker.args[0] if marker.args else marker.kwargs.get("name", "")
-    path = item.nodeid.split("::")[0]
-    return "slurm" if path.startswith("tests/cluster/") else path
+    return group_of(item.nodeid.split("::")[0])
 
 
 def pytest_collection_modifyitems(config, items) -> None:

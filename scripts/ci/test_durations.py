@@ -17,13 +17,12 @@ import json
 import re
 import sys
 from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from tests.xdist_groups import group_of  # noqa: E402  (the rule tests/conftest.py marks the tests with)
 
 LINE = re.compile(r"^\s*([0-9.]+)s (?:call|setup|teardown)\s+(\S+?)::")
-
-
-def group_of(path: str) -> str:
-    """The xdist group tests/conftest.py gives a test file."""
-    return "slurm" if path.startswith("tests/cluster/") else path
 
 
 def main(logs: list[str]) -> None:
