@@ -184,3 +184,42 @@ def test_the_tangent_skip_is_the_flat_one_for_flat_geometries_and_continuous_at_
         z = head.denoise(head.encode(feats), both, t)
         jump = float((z[0] - z[1]).detach().norm())
         assert (jump < 0.05) if continuous else (jump > 1.0), (head.cfg.skip, jump)
+
+
+def test_the_executed_embedding_carries_the_commanded_translation_of_a_delta() -> None:
+    """For lie on a delta target the denoiser sees [vec exp(omega), a[0:3]] (what OSC_POSE executes), not exp_SE3's
+    translation J_l(omega) v; for pose targets, so3xr3 and the flat geometries it is the geometry's own embedding."""
+    from vla_lie_head.heads.targets import denoiser_embedding, embedding_statistics
+
+    g = torch.Generator().manual_seed(2)
+    x = torch.randn(16, 6, generator=g, dtype=torch.float64) * 0.5
+    lie = build_geometry("lie")
+    e = denoiser_embedding(lie, x, "delta")
+    torch.testing.assert_close(e[..., 9:], x[..., 3:])                                   # the commanded a[0:3]
+    torch.testing.assert_close(e[..., :9], se3_exp(x)[..., :3, :3].flatten(-2))           # exp(omega)
+    assert float((lie.embed(x)[..., 9:] - x[..., 3:]).abs().max()) > 0.05                  # J_l(omega) v differs
+    assert torch.equal(denoiser_embedding(lie, x, "pose"), lie.embed(x))
+    for name in ("so3xr3", "euclidean"):
+        geo = build_geometry(name)
+        torch.testing.assert_close(denoiser_embedding(geo, x, "delta"), geo.embed(x))
+    stats = embedding_statistics(lie, x, "delta")
+    np.testing.assert_allclose(stats.mean[9:], x[..., 3:].mean(0).numpy(), atol=1e-12)
+
+
+def test_a_head_with_the_executed_embedding_standardizes_by_its_statistics() -> None:
+    from vla_lie_head.heads.score import build_score_head
+    from vla_lie_head.heads.targets import embedding_statistics
+
+    acts = np.random.default_rng(0).uniform(-1, 1, (256, 4, 7)).astype(np.float32)
+    stats = DimensionStatistics.from_samples(acts.reshape(-1, 7))
+    states = torch.as_tensor(np.random.default_rng(1).normal(0, 0.4, (128, 4, 6)))
+    cfg = ScoreHeadConfig(name="lie", chunk_size=4, width=32, num_layers=1, num_attention_heads=2,
+                          noise_embedding_dim=16, gripper_hidden_dim=16, target="delta",
+                          denoiser_input="executed_embedding", precondition=False)
+    head = build_score_head(cfg, 12, stats, target_states=states)
+    want = embedding_statistics(head.geometry, states, "delta")
+    np.testing.assert_allclose(head.embed_mean.numpy(), want.mean, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(head.embed_std.numpy(), want.std, rtol=1e-6, atol=1e-7)
+    assert float(np.abs(want.mean - embedding_statistics(head.geometry, states).mean).max()) > 1e-3
+    with pytest.raises(ValueError, match="denoiser_input.*'pose_embedding'"):
+        ScoreHeadConfig(name="lie", denoiser_input="pose_embedding")

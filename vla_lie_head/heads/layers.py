@@ -7,7 +7,10 @@ LayerNorm(hidden) -> Linear(hidden, out)``.
 
 The chunk denoiser is the score heads' network. It splits into ``encode`` (features -> per-step
 conditioning, run once per chunk) and ``forward`` (one denoising evaluation on the cached conditioning),
-so that the K-step sampling loop never touches the wide ``F``-dimensional features again.
+so that the K-step sampling loop never touches the wide ``F``-dimensional features again. Its blocks take
+the conditioning either ``add``-ed to the tokens (one sum at the input) or through ``adaln`` (every block's
+LayerNorms scaled and shifted, and its branches gated, by a linear map of the token's own conditioning and
+noise embedding: DiT's adaptive LayerNorm, applied per token).
 """
 
 from __future__ import annotations
@@ -72,12 +75,47 @@ class FourierEmbedding(nn.Module):
         return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+CONDITIONINGS = ("add", "adaln")
+
+
+class AdaLNBlock(nn.Module):
+    """Pre-LN transformer block whose LayerNorms and residual branches are modulated by a conditioning vector.
+
+    Why: a denoiser's answer is a *product* of its inputs -- the predicted noise is ``(x_t - x0(c)) / s``,
+    the conditioned clean state's offset divided by the noise level -- and additive conditioning leaves
+    every product to the MLPs, which learn it slowly (issue 20: on the study's ``delta`` task the additive
+    denoiser's clean estimates stayed 3-5x the exact denoiser's error at s = 0.2-0.7 after 4000 steps).
+    Scale, shift and gate ``(1 + g)`` come from ``Linear(SiLU(c))`` per token, initialised at zero, so at
+    initialisation the block is a plain pre-LN block without affine LayerNorm parameters.
+    """
+
+    def __init__(self, width: int, num_attention_heads: int, mlp_ratio: float) -> None:
+        super().__init__()
+        hidden = int(round(mlp_ratio * width))
+        self.norm1 = nn.LayerNorm(width, elementwise_affine=False)
+        self.attn = nn.MultiheadAttention(width, num_attention_heads, dropout=0.0, batch_first=True)
+        self.norm2 = nn.LayerNorm(width, elementwise_affine=False)
+        self.mlp = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, width))
+        self.modulation = nn.Linear(width, 6 * width)
+        nn.init.zeros_(self.modulation.weight)
+        nn.init.zeros_(self.modulation.bias)
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        """``x, c (B, H, W)``: tokens and their conditioning."""
+        scale1, shift1, gate1, scale2, shift2, gate2 = self.modulation(nn.functional.silu(c)).chunk(6, dim=-1)
+        h = self.norm1(x) * (1 + scale1) + shift1
+        x = x + (1 + gate1) * self.attn(h, h, h, need_weights=False)[0]
+        h = self.norm2(x) * (1 + scale2) + shift2
+        return x + (1 + gate2) * self.mlp(h)
+
+
 class ChunkDenoiser(nn.Module):
     """Predicts the noise ``z_hat (B, H, 6)`` of a noisy chunk from cached features and the noise level.
 
     Tokens (one per chunk step) = projected features + embedded noisy step + noise-level embedding +
-    step position; a few pre-LN transformer-encoder layers mix the H steps (so the denoiser models the
-    chunk jointly); a zero-initialised ``Linear(W, 6)`` reads out the noise (z_hat = 0 at initialisation).
+    step position; a few pre-LN transformer blocks mix the H steps (so the denoiser models the chunk
+    jointly), with ``adaln`` each modulated by its token's conditioning (features + position + noise
+    embedding); a zero-initialised ``Linear(W, 6)`` reads out the noise (z_hat = 0 at initialisation).
     """
 
     def __init__(
@@ -91,16 +129,33 @@ class ChunkDenoiser(nn.Module):
         noise_embedding_dim: int,
         twist_dim: int = 6,
         input_dim: int | None = None,
+        conditioning: str = "add",
     ) -> None:
         """``twist_dim``: the predicted noise's width (the state's); ``input_dim``: the noisy input's width
-        (None: the same; 12 for the continuous pose embedding)."""
+        (None: the same; 12 for the continuous pose embedding); ``conditioning``: ``add`` (the conditioning
+        and noise embedding summed into the tokens once) | ``adaln`` (and modulating every block,
+        :class:`AdaLNBlock`)."""
         super().__init__()
+        if conditioning not in CONDITIONINGS:
+            raise ValueError(f"ChunkDenoiser: conditioning must be one of {list(CONDITIONINGS)}, got {conditioning!r}")
+        self.conditioning = conditioning
         self.feature_proj = nn.Sequential(nn.LayerNorm(feature_dim), nn.Linear(feature_dim, width))
         self.step_in = nn.Linear(twist_dim if input_dim is None else input_dim, width)
         self.noise_fourier = FourierEmbedding(noise_embedding_dim)
         self.noise_embed = nn.Sequential(nn.Linear(noise_embedding_dim, width), nn.SiLU(), nn.Linear(width, width))
         self.position = nn.Parameter(torch.zeros(chunk_size, width))
         nn.init.normal_(self.position, std=0.02)
+        if conditioning == "adaln":
+            self.blocks = nn.ModuleList(AdaLNBlock(width, num_attention_heads, mlp_ratio) for _ in range(num_layers))
+        else:
+            self.mixer = self._additive_mixer(width, num_layers, num_attention_heads, mlp_ratio)
+        self.norm_out = nn.LayerNorm(width)
+        self.out = nn.Linear(width, twist_dim)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    @staticmethod
+    def _additive_mixer(width: int, num_layers: int, num_attention_heads: int, mlp_ratio: float) -> nn.Module:
         layer = nn.TransformerEncoderLayer(
             d_model=width,
             nhead=num_attention_heads,
@@ -110,11 +165,7 @@ class ChunkDenoiser(nn.Module):
             batch_first=True,
             norm_first=True,
         )
-        self.mixer = nn.TransformerEncoder(layer, num_layers=num_layers, enable_nested_tensor=False)
-        self.norm_out = nn.LayerNorm(width)
-        self.out = nn.Linear(width, twist_dim)
-        nn.init.zeros_(self.out.weight)
-        nn.init.zeros_(self.out.bias)
+        return nn.TransformerEncoder(layer, num_layers=num_layers, enable_nested_tensor=False)
 
     def encode(self, features: torch.Tensor) -> torch.Tensor:
         """Per-step conditioning ``(B, H, W)``: computed once per chunk, reused by every denoising step."""
@@ -124,5 +175,11 @@ class ChunkDenoiser(nn.Module):
         """``cond (B, H, W)`` from :meth:`encode`, standardized noisy chunk ``x_in (B, H, 6)``, ``c_noise (B,)``."""
         dtype = cond.dtype
         noise = self.noise_embed(self.noise_fourier(c_noise).to(dtype))
-        tokens = cond + self.step_in(x_in.to(dtype)) + noise[:, None, :]
-        return self.out(self.norm_out(self.mixer(tokens)))
+        if self.conditioning == "add":
+            tokens = cond + self.step_in(x_in.to(dtype)) + noise[:, None, :]
+            return self.out(self.norm_out(self.mixer(tokens)))
+        c = cond + noise[:, None, :]
+        tokens = c + self.step_in(x_in.to(dtype))
+        for block in self.blocks:
+            tokens = block(tokens, c)
+        return self.out(self.norm_out(tokens))

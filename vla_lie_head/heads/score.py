@@ -66,17 +66,18 @@ from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.geometry import GEOMETRIES, ActionGeometry, build_geometry
 from vla_lie_head.heads.base import ACTION_DIM, ActionHead, Generators
 from vla_lie_head.heads.gripper import GripperClassifier, gripper_accuracy, gripper_bce, gripper_to_libero
-from vla_lie_head.heads.layers import ChunkDenoiser
+from vla_lie_head.heads.layers import CONDITIONINGS, ChunkDenoiser
 from vla_lie_head.heads.samplers import SAMPLERS
 from vla_lie_head.heads.scaled_noise import ScaledNoiseGeometry
 from vla_lie_head.heads.schedules import SCHEDULES, build_schedule, forward_noise
 from vla_lie_head.heads.targets import (TARGETS, StateStatistics, default_state_statistics, default_target_states,
-                                       embedding_statistics, executed_translation, state_to_target, target_to_state)
+                                       denoiser_embedding, embedding_statistics, executed_translation, state_to_target,
+                                       target_to_state)
 from vla_lie_head.normalization import DimensionStatistics
 
 PRIORS = ("standard", "data", "marginal")
 LOSS_WEIGHTINGS = ("none", "edm")
-DENOISER_INPUTS = ("state", "embedding")
+DENOISER_INPUTS = ("state", "embedding", "executed_embedding")
 SKIPS = ("flat", "tangent")
 POS_LOSS_COORDINATES = ("state", "executed")
 
@@ -92,6 +93,9 @@ class ScoreHeadConfig:
     num_layers: int = 3
     num_attention_heads: int = 4
     mlp_ratio: float = 4.0
+    # how features and noise level reach the denoiser's blocks: "add" (summed into the tokens) | "adaln"
+    # (they also scale, shift and gate every block: layers.AdaLNBlock)
+    conditioning: str = "add"
     noise_embedding_dim: int = 64
     gripper_hidden_dim: int = 256
     schedule: str = "ve"  # "ve" (paper) | "vp"
@@ -102,7 +106,9 @@ class ScoreHeadConfig:
     #                          | "marginal": perturb(x0, eps, s_1), x0 from a bank of training states (exact)
     prior_bank_size: int = 1024  # training states the "marginal" prior keeps (a buffer of the head)
     # "state": the standardized noisy state (principal-log coordinates for lie / so3xr3, which jump at the
-    # axis-angle cut) | "embedding": geometry.embed, continuous and one-to-one for every geometry
+    # axis-angle cut) | "embedding": geometry.embed, continuous and one-to-one for every geometry |
+    # "executed_embedding": the same with the executed translation (targets.denoiser_embedding; differs from
+    # "embedding" only for lie on delta targets, where exp(x)'s translation J_l(omega) v is not the commanded a[0:3])
     denoiser_input: str = "state"
     # L_pos compares "state": the state's translation coordinates (for lie on poses J_l^-1 p) | "executed":
     # the position the controller executes (targets.executed_translation), the same quantity for every geometry
@@ -125,7 +131,7 @@ class ScoreHeadConfig:
             self.geometry = self.name
         choices = {"geometry": sorted(GEOMETRIES), "target": TARGETS, "prior": PRIORS,
                    "loss_weighting": LOSS_WEIGHTINGS, "denoiser_input": DENOISER_INPUTS,
-                   "pos_loss_coordinates": POS_LOSS_COORDINATES, "skip": SKIPS}
+                   "pos_loss_coordinates": POS_LOSS_COORDINATES, "skip": SKIPS, "conditioning": CONDITIONINGS}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
                 raise ValueError(f"ScoreHeadConfig.{key}: unknown {getattr(self, key)!r}; expected one of {list(valid)}")
@@ -149,11 +155,11 @@ class ScoreHeadConfig:
             if not getattr(self, key) >= 0:
                 raise ValueError(f"ScoreHeadConfig.{key} must be >= 0, got {getattr(self, key)!r}")
         build_schedule(self.schedule, self.sigma_min, self.sigma_max)  # validates the sigma range
-        if self.denoiser_input == "embedding" and self.precondition and self.skip == "flat":
+        if self.denoiser_input != "state" and self.precondition and self.skip == "flat":
             raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' takes no flat preconditioning skip (a "
                              "Gaussian posterior in principal-log state coordinates); set precondition: false or "
                              "skip: tangent")
-        if self.denoiser_input == "embedding" and self.sigma_in_data_std:
+        if self.denoiser_input != "state" and self.sigma_in_data_std:
             raise ValueError("ScoreHeadConfig: denoiser_input 'embedding' standardizes the embedding by the noise "
                              "level itself; sigma_in_data_std must be false")
 
@@ -177,11 +183,11 @@ class ScoreMatchingHead(ActionHead):
         self.geometry = geometry if geometry is not None else build_geometry(cfg.geometry, rot_scale=cfg.rot_scale)
         self.state_dim = self.geometry.state_dim
         self.schedule = build_schedule(cfg.schedule, cfg.sigma_min, cfg.sigma_max)
-        embed = cfg.denoiser_input == "embedding"
+        embed = cfg.denoiser_input != "state"
         self.denoiser = ChunkDenoiser(
             feature_dim, cfg.chunk_size, cfg.width, cfg.num_layers, cfg.num_attention_heads,
             cfg.mlp_ratio, cfg.noise_embedding_dim, twist_dim=self.state_dim,
-            input_dim=self.geometry.embedding_dim if embed else self.state_dim,
+            input_dim=self.geometry.embedding_dim if embed else self.state_dim, conditioning=cfg.conditioning,
         )
         self.gripper = GripperClassifier(feature_dim, cfg.gripper_hidden_dim)
         if state_stats is None:
@@ -202,7 +208,7 @@ class ScoreMatchingHead(ActionHead):
                 self.register_buffer("skip_center", center.float())
                 self.register_buffer("skip_std", torch.as_tensor(spread.std, dtype=torch.float32))
             if embed:
-                es = embedding_statistics(self.geometry, states)
+                es = embedding_statistics(self.geometry, states, self._embedding_target)
                 self.register_buffer("embed_mean", torch.as_tensor(es.mean, dtype=torch.float32))
                 self.register_buffer("embed_std", torch.as_tensor(es.std, dtype=torch.float32))
             if cfg.prior == "marginal":
@@ -228,6 +234,11 @@ class ScoreMatchingHead(ActionHead):
         size = self.cfg.prior_bank_size
         reps = -(-size // states.shape[0])
         return states.repeat(reps, 1, 1)[:size].float().contiguous()
+
+    @property
+    def _embedding_target(self) -> str | None:
+        """The target whose executed translation the embedding carries (None: the geometry's own embedding)."""
+        return self.cfg.target if self.cfg.denoiser_input == "executed_embedding" else None
 
     @property
     def noise_geometry(self) -> ActionGeometry | ScaledNoiseGeometry:
@@ -256,8 +267,8 @@ class ScoreMatchingHead(ActionHead):
         a, s, sn = self._levels(t)
         centered = x_t.float() - a * self.twist_mean
         var = (a * self.twist_std) ** 2 + sn**2
-        if self.cfg.denoiser_input == "embedding":
-            e = self.geometry.embed(x_t.float())
+        if self.cfg.denoiser_input != "state":
+            e = denoiser_embedding(self.geometry, x_t.float(), self._embedding_target)
             x_in = (e - a * self.embed_mean) / torch.sqrt((a * self.embed_std) ** 2 + s**2)
         else:
             x_in = centered / torch.sqrt(var)

@@ -108,9 +108,24 @@ def default_state_statistics(geometry: ActionGeometry, stats: DimensionStatistic
     return StateStatistics.from_states(default_target_states(geometry, stats, target))
 
 
-def embedding_statistics(geometry: ActionGeometry, states: torch.Tensor) -> StateStatistics:
-    """Mean and std (12,) of the continuous embedding ``geometry.embed`` of clean target states."""
-    return StateStatistics.from_states(geometry.embed(torch.as_tensor(states).double()))
+def denoiser_embedding(geometry: ActionGeometry, x: torch.Tensor, target: str | None) -> torch.Tensor:
+    """The continuous embedding a denoiser sees: ``geometry.embed(x)`` (``target`` None), or for a group geometry
+    ``[vec R(x), executed_translation(x)]``: the rotation and the position the controller executes.
+
+    Why the second: for a ``delta`` target the controller executes ``(exp(omega), a[0:3])`` (OSC_POSE is
+    SO(3) x R^3), and ``lie``'s stored ``v`` is that commanded ``a[0:3]``; the translation of ``exp_SE3(omega, v)``,
+    ``J_l(omega) v``, is a pose no controller executes, and the denoiser would have to undo the coupling to compare
+    it with anything. For ``pose`` targets and for ``so3xr3`` the two embeddings coincide; a flat geometry's
+    embedding is its own state either way."""
+    if target is None or not geometry.is_lie_group:
+        return geometry.embed(x)
+    return torch.cat([geometry.raw_rotation(x).flatten(-2), executed_translation(geometry, x, target)], dim=-1)
+
+
+def embedding_statistics(geometry: ActionGeometry, states: torch.Tensor, target: str | None = None
+                         ) -> StateStatistics:
+    """Mean and std (12,) of :func:`denoiser_embedding` of clean target states."""
+    return StateStatistics.from_states(denoiser_embedding(geometry, torch.as_tensor(states).double(), target))
 
 
 def executed_translation(geometry: ActionGeometry, x: torch.Tensor, target: str) -> torch.Tensor:
