@@ -139,7 +139,28 @@ def _merge(base: dict, extra: dict) -> dict:
 
 def load_study_config(path: str | Path | None, overrides: list[str] | None = None,
                       updates: dict[str, Any] | None = None) -> StudyConfig:
-    """The YAML at ``path``, then ``updates`` (a nested dict) merged in, then ``key=value`` overrides."""
-    data = _merge(load_yaml(path) if path else {}, dict(updates or {}))
+    """The YAML at ``path``, then ``updates`` (a nested dict) merged in, then ``key=value`` overrides.
+
+    A file may start from another: ``base: study.yaml`` (relative to the file) is loaded first and the
+    file's own keys merged over it (mappings merged key by key, everything else replaced), so a study that
+    differs in one setting says only that setting."""
+    data = _merge(_load_with_base(Path(path)) if path else {}, dict(updates or {}))
     apply_overrides(data, list(overrides or []))
     return from_dict(StudyConfig, data, f"{path or 'study'}")
+
+
+def _load_with_base(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """``path``'s YAML over its ``base`` chain (a cycle is an error naming the files)."""
+    path = path.resolve()
+    if path in seen:
+        raise ValueError(f"{seen[0]}: the 'base' chain loops back to {path}")
+    data = load_yaml(path) or {}
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ValueError(f"{path}: 'base' must be a path to a study YAML, got {base!r}")
+    base_path = path.parent / base
+    if not base_path.is_file():
+        raise FileNotFoundError(f"{path}: 'base' names {base_path}, which does not exist")
+    return _merge(_load_with_base(base_path, seen + (path,)), data)
