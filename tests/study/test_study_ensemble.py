@@ -28,9 +28,8 @@ TINY = {"steps": 12, "eval_every": 6, "val_scenes": 4, "val_samples": 2, "pool_s
 TINY_EVAL = {"test_scenes": 4, "test_truth": 4, "num_samples": 4, "cost_repeats": 1, "closed_loop_episodes": 4}
 
 
-def _solo_and_ensemble(task_name: str, head: str, mode: str):
-    cfg = load_study_config("configs/study.yaml", updates={"quick": {"train_overrides": TINY,
-                                                                     "eval_overrides": TINY_EVAL}})
+def _solo_and_ensemble(task_name: str, head: str, mode: str, config: str = "configs/study.yaml"):
+    cfg = load_study_config(config, updates={"quick": {"train_overrides": TINY, "eval_overrides": TINY_EVAL}})
     train, _, _, _ = effective_configs(cfg, True)
     task, settings = cfg.task_configs.build(task_name), head_settings(cfg, task_name)
     solo = []
@@ -52,10 +51,14 @@ def test_loop_ensemble_is_bit_identical_to_solo_runs(task_name, head):
         assert torch.equal(rng_state, m.noise.get_state())  # the global RNG a solo run leaves behind
 
 
-@pytest.mark.parametrize("task_name,head", [("keypose", "lie"), ("keypose", "rotmat9"), ("chunk", "lie")])
-def test_vmap_ensemble_matches_solo_runs_to_float32_tolerance(task_name, head):
+@pytest.mark.parametrize("task_name,head,config", [
+    ("keypose", "lie", "configs/study.yaml"), ("keypose", "rotmat9", "configs/study.yaml"),
+    ("chunk", "lie", "configs/study.yaml"),
+    ("delta", "lie", "configs/study_adaln.yaml"),  # adaLN blocks and the executed embedding under vmap
+])
+def test_vmap_ensemble_matches_solo_runs_to_float32_tolerance(task_name, head, config):
     torch.set_num_threads(1)
-    solo, members = _solo_and_ensemble(task_name, head, "vmap")
+    solo, members = _solo_and_ensemble(task_name, head, "vmap", config)
     for (policy, curve, rng_state), m in zip(solo, members):
         for (name, a), b in zip(policy.state_dict().items(), m.policy.state_dict().values()):
             assert torch.allclose(a, b, rtol=0, atol=1e-3), name
