@@ -61,3 +61,30 @@ def test_level_errors_of_the_exact_denoiser_equal_the_exact_column():
         assert r["head_rot"] == pytest.approx(r["exact_rot"], rel=1e-4)
         assert r["head_trans"] == pytest.approx(r["exact_trans"], rel=1e-4)
     assert rows[1]["exact_rot"] < 1.3 * task.cfg.jitter_rot     # s = 0.4: the mode is known, only jitter is left
+
+
+@pytest.mark.parametrize("name", ["euclidean", "lie", "rotmat9", "rot6d"])
+def test_geometry_level_errors_oracle_and_identity_denoisers(name):
+    """Any geometry's diagnostic: its own empirical-exact denoiser has no gap to the exact column; a denoiser
+    that predicts no noise returns x_t itself, whose error at a small level is the noise's own size."""
+    from vla_lie_head.geometry.registry import build_geometry
+    from vla_lie_head.heads.targets import target_to_state
+    from vla_lie_head.study.diagnose import geometry_level_errors
+    from vla_lie_head.study.floors import empirical_denoiser
+
+    task, geo, sched = DeltaTask(), build_geometry(name, rot_scale=0.5), build_schedule("ve", 0.02, 0.933)
+    rng = np.random.default_rng(5)   # the scenes and bank geometry_level_errors draws from seed 5
+    scenes = task.draw_scenes(32, rng)
+    bank = target_to_state(geo, torch.as_tensor(task.sample_truth(scenes, 64, rng), dtype=torch.float64), "delta")
+    exact = empirical_denoiser(geo, sched, bank, 1)
+    levels = (0.05, 0.4, 2.0)        # 2.0 > sigma_max: skipped
+    rows = geometry_level_errors(lambda x, t: exact(x.double(), t).float(), geo, sched, task, 32, 64, levels)
+    assert [r["s"] for r in rows] == [0.05, 0.4]
+    for r in rows:
+        assert r["gap_rot"] < 1e-5 and r["gap_trans"] < 1e-5
+        assert r["head_rot"] == pytest.approx(r["exact_rot"], rel=1e-4)
+    assert rows[1]["exact_rot"] < 3 * task.cfg.jitter_rot   # s = 0.4: the bank's posterior has chosen the mode
+    ident = geometry_level_errors(lambda x, t: torch.zeros_like(x), geo, sched, task, 32, 64, levels)
+    if name in ("euclidean", "lie"):  # x_t = x0 moved by s z in 3 rotation dims: RMS angle ~ s sqrt(3)
+        assert ident[0]["head_rot"] == pytest.approx(0.05 * 3**0.5, rel=0.1)
+    assert ident[1]["gap_rot"] > 10 * rows[1]["gap_rot"] + 0.1

@@ -9,7 +9,9 @@ to a mode, and its samples stay a blob between the modes.
 
 ``python -m vla_lie_head.study.diagnose --steps 1000`` trains one euclidean ``delta`` head with the study's
 settings (``configs/study.yaml``) and prints the table; ``--weights runs/study/full/delta/euclidean-seed0.pt``
-measures a finished study run instead.
+measures a finished study run instead. For a geometry other than euclidean's twist state (``--head rotmat9``,
+``--config configs/study_adaln.yaml``) the exact column is the empirical-exact denoiser of :mod:`.floors` and
+the errors are group distances of the poses (:func:`geometry_level_errors`).
 """
 
 from __future__ import annotations
@@ -18,14 +20,16 @@ import argparse
 import json
 import math
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from vla_lie_head.heads.schedules import build_schedule
+from vla_lie_head.geometry.action_geometry import ActionGeometry
+from vla_lie_head.heads.schedules import NoiseSchedule, build_schedule
+from vla_lie_head.heads.targets import target_to_state
 
 from .exact import delta_exact_denoiser
+from .floors import empirical_denoiser
 from .task_delta import DeltaTask
 
 LEVELS = (0.02, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0)
@@ -59,6 +63,40 @@ def level_errors(denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], 
     return rows
 
 
+def geometry_level_errors(denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], geometry: ActionGeometry,
+                          schedule: NoiseSchedule, task: DeltaTask, n: int = 256, bank: int = 256,
+                          levels=LEVELS, seed: int = 5) -> list[dict]:
+    """Per level ``s <= sigma_max``: RMS rotation angle (rad) and translation distance (units) of the clean
+    estimate from the true chunk, for ``denoise`` (``head_*``) and the empirical-exact denoiser (``exact_*``),
+    and between the two (``gap_*``: how far the head's estimate is from the one that samples the truth).
+
+    Any geometry, in its own state and noise: the exact denoiser is :func:`.floors.empirical_denoiser` of
+    ``bank`` truth samples per scene, and the true chunk is the bank's first sample, so the exact column is
+    exact for the bank's distribution (no closed form needed, so flat rotation states are covered too).
+    """
+    rng = np.random.default_rng(seed)
+    scenes = task.draw_scenes(n, rng)
+    truth = torch.as_tensor(task.sample_truth(scenes, bank, rng), dtype=torch.float64)     # (n, M, H, 7)
+    states = target_to_state(geometry, truth, "delta")
+    x0 = states[:, 0]
+    exact = empirical_denoiser(geometry, schedule, states, 1)
+    gen = torch.Generator().manual_seed(seed)
+    s_min, s_max = (float(v) for v in schedule.coefficients(torch.tensor([0.0, 1.0], dtype=torch.float64))[1])
+    rows = []
+    for s in (lv for lv in levels if lv <= s_max * (1 + 1e-9)):
+        x_t = geometry.perturb(x0, torch.randn(x0.shape, generator=gen, dtype=torch.float64), s)
+        t = torch.full((n,), math.log(s / s_min) / math.log(s_max / s_min), dtype=torch.float64)
+        with torch.no_grad():
+            net = geometry.clean_estimate(x_t, denoise(x_t.float(), t.float()).double(), s)
+        ex = geometry.clean_estimate(x_t, exact(x_t, t), s)
+        row: dict = {"s": s}
+        for name, a, b in (("head", net, x0), ("exact", ex, x0), ("gap", net, ex)):
+            rot, trans = geometry.distance(a, b)
+            row[f"{name}_rot"], row[f"{name}_trans"] = float(rot.pow(2).mean().sqrt()), float(trans.pow(2).mean().sqrt())
+        rows.append(row)
+    return rows
+
+
 def scenes_for(task: DeltaTask, n: int, seed: int):
     """``n`` scenes and one true chunk each as flat twist states ``(n, H, 6)`` float64."""
     rng = np.random.default_rng(seed)
@@ -68,18 +106,18 @@ def scenes_for(task: DeltaTask, n: int, seed: int):
 
 
 def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: str = "euclidean",
-                        seed: int = 0, overrides: dict | None = None, weights: str | None = None) -> list[dict]:
+                        seed: int = 0, overrides: dict | None = None, weights: str | None = None,
+                        empirical: bool = False) -> list[dict]:
     """Train ``head`` on ``delta`` with the study's settings (``steps`` overridden), or load the study run's
-    ``weights``, and measure it."""
-    import yaml
-
+    ``weights``, and measure it: :func:`level_errors` (closed-form exact denoiser, euclidean's twist state) or,
+    for any other head or with ``empirical``, :func:`geometry_level_errors`."""
     from vla_lie_head.utils.config import from_dict, to_dict
 
-    from .config import StudyConfig
+    from .config import load_study_config
     from .runner import head_settings
     from .train import TrainConfig, train_run
 
-    cfg = from_dict(StudyConfig, yaml.safe_load(Path(config).read_text()), "study")
+    cfg = load_study_config(config)
     train = from_dict(TrainConfig, {**to_dict(cfg.train), "steps": steps, "eval_every": steps}, "train")
     settings = head_settings(cfg, "delta")
     settings["score"].update(overrides or {})
@@ -94,9 +132,14 @@ def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: st
         policy.eval()
     else:
         policy, _ = train_run(task, head, seed, train, settings)
-    scenes, _ = scenes_for(task, 256, 5)
+    scenes, _ = scenes_for(task, 256, 5)   # the same scenes (seed 5) as geometry_level_errors draws
     with torch.no_grad():
         cond = policy.head.encode(policy.encoder(torch.as_tensor(scenes.obs)))
+    if empirical or head != "euclidean":
+        if policy.head.cfg.sigma_in_data_std:
+            raise ValueError("diagnose: the empirical-exact denoiser assumes isotropic noise (sigma_in_data_std off)")
+        return geometry_level_errors(lambda x, t: policy.head.denoise(cond, x, t), policy.head.geometry,
+                                     policy.head.schedule, task, 256)
     score = settings["score"]
     return level_errors(lambda x, t: policy.head.denoise(cond, x, t), task, 256,
                         sigma_min=score.get("sigma_min", 0.02), sigma_max=score.get("sigma_max", 1.0))
@@ -108,9 +151,14 @@ def main() -> None:
     p.add_argument("--head", default="euclidean")
     p.add_argument("--set", default="{}", help="score-head overrides as JSON, e.g. '{\"width\": 128}'")
     p.add_argument("--weights", default=None, help="measure this study run's weights instead of training")
+    p.add_argument("--config", default="configs/study.yaml", help="the study configuration whose settings to use")
+    p.add_argument("--seed", type=int, default=0, help="the training seed")
+    p.add_argument("--empirical", action="store_true",
+                   help="the empirical-exact denoiser and group distances for euclidean too (comparable across heads)")
     args = p.parse_args()
     torch.set_num_threads(1)
-    for row in trained_head_errors(args.steps, head=args.head, overrides=json.loads(args.set), weights=args.weights):
+    for row in trained_head_errors(args.steps, args.config, args.head, args.seed, json.loads(args.set), args.weights,
+                                   args.empirical):
         print(json.dumps({k: round(v, 4) for k, v in row.items()}))
 
 
