@@ -88,3 +88,20 @@ def test_geometry_level_errors_oracle_and_identity_denoisers(name):
     if name in ("euclidean", "lie"):  # x_t = x0 moved by s z in 3 rotation dims: RMS angle ~ s sqrt(3)
         assert ident[0]["head_rot"] == pytest.approx(0.05 * 3**0.5, rel=0.1)
     assert ident[1]["gap_rot"] > 10 * rows[1]["gap_rot"] + 0.1
+
+
+def test_trained_head_errors_map_levels_through_the_heads_own_schedule(monkeypatch):
+    """The sampler rule sets each head's sigma_max (euclidean on delta: 1.22, not the config's 1.0); the
+    diagnostic must give the head the t of the level it trained on, so it reads the range off the head."""
+    import vla_lie_head.study.diagnose as diagnose
+
+    seen = {}
+
+    def capture(denoise, task, n, sigma_min, sigma_max):
+        seen.update(sigma_min=sigma_min, sigma_max=sigma_max)
+        return []
+
+    monkeypatch.setattr(diagnose, "level_errors", capture)
+    diagnose.trained_head_errors(2, "configs/study.yaml", "euclidean")
+    assert seen["sigma_min"] == pytest.approx(0.02)
+    assert seen["sigma_max"] > 1.1          # the rule's 3 data stds of delta's state, not the default 1.0

@@ -81,7 +81,7 @@ def geometry_level_errors(denoise: Callable[[torch.Tensor, torch.Tensor], torch.
     x0 = states[:, 0]
     exact = empirical_denoiser(geometry, schedule, states, 1)
     gen = torch.Generator().manual_seed(seed)
-    s_min, s_max = (float(v) for v in schedule.coefficients(torch.tensor([0.0, 1.0], dtype=torch.float64))[1])
+    s_min, s_max = sigma_range(schedule)
     rows = []
     for s in (lv for lv in levels if lv <= s_max * (1 + 1e-9)):
         x_t = geometry.perturb(x0, torch.randn(x0.shape, generator=gen, dtype=torch.float64), s)
@@ -95,6 +95,12 @@ def geometry_level_errors(denoise: Callable[[torch.Tensor, torch.Tensor], torch.
             row[f"{name}_rot"], row[f"{name}_trans"] = float(rot.pow(2).mean().sqrt()), float(trans.pow(2).mean().sqrt())
         rows.append(row)
     return rows
+
+
+def sigma_range(schedule: NoiseSchedule) -> tuple[float, float]:
+    """(sigma at t = 0, sigma at t = 1) of a schedule: the head's own range, so ``t`` maps to the level it trained on."""
+    s_min, s_max = schedule.coefficients(torch.tensor([0.0, 1.0], dtype=torch.float64))[1]
+    return float(s_min), float(s_max)
 
 
 def scenes_for(task: DeltaTask, n: int, seed: int):
@@ -140,9 +146,8 @@ def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: st
             raise ValueError("diagnose: the empirical-exact denoiser assumes isotropic noise (sigma_in_data_std off)")
         return geometry_level_errors(lambda x, t: policy.head.denoise(cond, x, t), policy.head.geometry,
                                      policy.head.schedule, task, 256)
-    score = settings["score"]
-    return level_errors(lambda x, t: policy.head.denoise(cond, x, t), task, 256,
-                        sigma_min=score.get("sigma_min", 0.02), sigma_max=score.get("sigma_max", 1.0))
+    s_min, s_max = sigma_range(policy.head.schedule)   # the sampler rule's sigma_max, not the config's default
+    return level_errors(lambda x, t: policy.head.denoise(cond, x, t), task, 256, sigma_min=s_min, sigma_max=s_max)
 
 
 def main() -> None:
