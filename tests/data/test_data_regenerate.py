@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from types import SimpleNamespace
 
 import h5py
@@ -153,3 +154,23 @@ def test_regenerate_one_short_libero_10_demo_in_the_simulator(tmp_path):
         ee = g["obs/ee_states"][()]
         assert np.isfinite(ee).all() and np.linalg.norm(ee[-1, :3] - ee[0, :3]) > 0.005   # the arm moved
         np.testing.assert_allclose(np.linalg.norm(fh["data/demo_0/robot_states"][1, 5:9]), 1.0, atol=1e-6)
+
+
+def _report(name: str, kept: int) -> dict:
+    return {"file": name, "demos": {f"demo_{i}": {"success": True} for i in range(kept)}, "kept": kept, "noops": 1}
+
+
+def test_regenerating_tasks_side_by_side_keeps_every_files_summary(tmp_path):
+    """One process per task into one directory: the second's summary adds to the first's, not replaces it."""
+    from vla_lie_head.data.regenerate import merge_metainfo
+
+    meta, cfg = tmp_path / "libero_10_metainfo.json", RegenerateConfig(resolution=128)
+    merge_metainfo(meta, "libero_10", cfg, [_report("b_demo.hdf5", 3)])
+    merged = merge_metainfo(meta, "libero_10", cfg, [_report("a_demo.hdf5", 2)])
+    assert [r["file"] for r in merged["files"]] == ["a_demo.hdf5", "b_demo.hdf5"]
+    assert (merged["demos"], merged["kept"], merged["noops"]) == (5, 5, 2)
+    again = merge_metainfo(meta, "libero_10", cfg, [_report("b_demo.hdf5", 1)])  # a rerun replaces its own file
+    assert (again["kept"], len(again["files"])) == (3, 2)
+    with pytest.raises(ValueError, match=r"libero_10_metainfo.json.*another --target-dir"):
+        merge_metainfo(meta, "libero_10", RegenerateConfig(resolution=256), [_report("c_demo.hdf5", 1)])
+    assert len(json.loads(meta.read_text())["files"]) == 2  # the refused run changed nothing

@@ -130,6 +130,30 @@ def test_the_training_table_states_each_runs_plateau_by_the_studys_rule(tmp_path
         f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", "closed_loop.only_tasks=[0]",
         "closed_loop.only_seeds=[1]"]))
     assert "| t0-lie-seed0 | 4000 |" in "\n".join(training_lines(later))  # a later block's document keeps them
+    import shutil
+
+    shutil.rmtree(tmp_path / "runs")  # scratch deleted between sessions: the results' ledger still has the curves
+    assert "| t0-lie-seed0 | 4000 | 0.8000 -> 0.0800 | -20.0% | no | - |" in "\n".join(training_lines(later))
+    assert "t0-euclidean-seed0" not in "\n".join(training_lines(later))  # never finished: never kept
+
+
+def test_transcribed_rows_of_deleted_runs_stay_in_the_table_and_name_their_figure(tmp_path):
+    """Cells whose run directories went before the ledger existed: the summary the document had printed, kept."""
+    pytest.importorskip("libero.libero")
+    from vla_lie_head.experiment.closed_loop import plot_learning_curves
+    from vla_lie_head.experiment.training_curves import CURVES_FILE, write_entry
+
+    cfg = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml", [
+        f"runs_dir={tmp_path}/runs", f"output_dir={tmp_path}/out", f"docs_path={tmp_path}/docs/results_libero.md",
+        "closed_loop.only_tasks=[1]", "closed_loop.only_seeds=[0]"])
+    plan = make_plan(cfg)
+    write_entry(plan.output_dir / CURVES_FILE, "t0-l1-seed0", {
+        "summary": {"first": 0.3876, "last": 0.0321, "steps": 16000, "change": -0.125},
+        "source": "transcribed", "figure": "learning_curves_t0.png"})
+    assert "| t0-l1-seed0 | 16000 | 0.3876 -> 0.0321 | -12.5% | no | - |" in "\n".join(training_lines(plan))
+    assert plot_learning_curves(plan, tmp_path / "curves.png") is None  # no full curve to draw yet
+    text = write_closed_loop_doc(plan).read_text()
+    assert "Learning curves of t0-l1-seed0" in text and "learning_curves_t0.png" in text
 
 
 def test_the_second_grid_differs_from_the_first_only_in_its_declared_budget():

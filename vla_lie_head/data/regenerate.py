@@ -176,6 +176,8 @@ def regenerate_suite(suite: str, raw_dir: str | Path, target_dir: str | Path,
 
     task_suite = benchmark.get_benchmark_dict()[suite]()
     raw_dir, target_dir = Path(raw_dir), Path(target_dir)
+    metainfo = target_dir / f"{suite}_metainfo.json"
+    _check_same_config(metainfo, suite, cfg)  # before an hour of replay, not after
     reports = []
     for task_id in (task_ids if task_ids is not None else range(task_suite.n_tasks)):
         task = task_suite.get_task(task_id)
@@ -187,9 +189,48 @@ def regenerate_suite(suite: str, raw_dir: str | Path, target_dir: str | Path,
             reports.append(regenerate_file(src, target_dir / src.name, env, cfg))
         finally:
             env.close()
-    summary = {"suite": suite, "config": cfg.__dict__, "files": reports,
-               "demos": sum(len(r["demos"]) for r in reports), "kept": sum(r["kept"] for r in reports),
-               "noops": sum(r["noops"] for r in reports)}
-    target_dir.mkdir(parents=True, exist_ok=True)
-    (target_dir / f"{suite}_metainfo.json").write_text(json.dumps(summary, indent=2, default=str))
+    return merge_metainfo(metainfo, suite, cfg, reports)
+
+
+def _summary(suite: str, cfg: RegenerateConfig, reports: list[dict]) -> dict:
+    return {"suite": suite, "config": dict(cfg.__dict__), "files": reports,
+            "demos": sum(len(r["demos"]) for r in reports), "kept": sum(r["kept"] for r in reports),
+            "noops": sum(r["noops"] for r in reports)}
+
+
+def _check_same_config(metainfo: Path, suite: str, cfg: RegenerateConfig) -> dict | None:
+    """The summary already in ``metainfo``, refused if it was written for another suite or config."""
+    if not metainfo.is_file():
+        return None
+    try:
+        old = json.loads(metainfo.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{metainfo}: not valid JSON ({e}); move it away to regenerate into this directory") from e
+    theirs = (old.get("suite"), old.get("config"))
+    ours = (suite, json.loads(json.dumps(cfg.__dict__)))
+    if theirs != ours:
+        raise ValueError(f"{metainfo}: this directory holds files regenerated as suite/config {theirs}; this run "
+                         f"is {ours}. Use another --target-dir, or the same settings.")
+    return old
+
+
+def merge_metainfo(metainfo: Path, suite: str, cfg: RegenerateConfig, reports: list[dict]) -> dict:
+    """Add this run's file reports to the suite's summary and write it; returns the merged summary.
+
+    Several processes may regenerate tasks of one suite into one directory (one task each, side by
+    side, since a replay is single-threaded); each keeps the others' files in the summary instead of
+    replacing it with its own. A lock makes the read-modify-write one step, and the write is atomic.
+    """
+    import fcntl
+
+    metainfo.parent.mkdir(parents=True, exist_ok=True)
+    with open(metainfo.with_name(metainfo.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        old = _check_same_config(metainfo, suite, cfg)
+        files = {r["file"]: r for r in (old or {}).get("files", [])}
+        files.update({r["file"]: r for r in reports})
+        summary = _summary(suite, cfg, [files[name] for name in sorted(files)])
+        tmp = metainfo.with_name(metainfo.name + ".tmp")
+        tmp.write_text(json.dumps(summary, indent=2, default=str))
+        tmp.replace(metainfo)
     return summary

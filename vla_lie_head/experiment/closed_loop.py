@@ -18,7 +18,8 @@ from typing import Any, Callable
 
 from vla_lie_head.utils.config import to_dict
 
-from .plan import ExperimentPlan, closed_loop_report_command, closed_loop_report_dir, variant_suffix
+from .plan import ExperimentPlan, TrainJob, closed_loop_report_command, closed_loop_report_dir, variant_suffix
+from .training_curves import CURVES_FILE, METRIC, cell_curve, keep_curve, summary_of
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SECONDS_FILE = "training_seconds.json"
@@ -41,9 +42,12 @@ def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = prin
     ledger = plan.output_dir / SECONDS_FILE
     used = _torch_threads(plan)
 
+    run_dirs = {j.name: j.run_dir for j in plan.train_jobs}
+
     def record_training(res: dict[str, Any]) -> None:
         if res["status"] != "ok":
             return
+        keep_curve(plan.output_dir / CURVES_FILE, res["name"], run_dirs[res["name"]])
         entry = {"seconds": res["seconds"], "threads": used or res.get("threads")}
         # resumed from a checkpoint: the seconds are this invocation's, the interrupted part's were never recorded
         _record(ledger, res["name"], {**entry, "resumed": True} if res.get("resumed") else entry)
@@ -126,23 +130,22 @@ def cost_lines(plan: ExperimentPlan) -> list[str]:
 def training_lines(plan: ExperimentPlan) -> list[str]:
     """Per trained policy: its validation action error first and last, the change over the last quarter of
     training and whether that meets the geometry study's plateau rule (``study.report.plateau_change``)."""
-    from vla_lie_head.study.report import PLATEAU_TOLERANCE, plateau_change
-    from vla_lie_head.training import read_metrics
+    from vla_lie_head.study.report import PLATEAU_TOLERANCE
 
     ledger = plan.output_dir / SECONDS_FILE
     seconds = json.loads(ledger.read_text()) if ledger.is_file() else {}
     rows = []
-    for job in plan.grid_jobs or plan.train_jobs:  # every cell trained so far, not only this block's
-        curve = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.done() else []
-        if not curve:
+    for job, entry in cell_curves(plan):
+        summary = summary_of(entry)
+        if summary is None:
             continue
-        change = plateau_change(curve, key="val/action_l1")
+        change = summary["change"]
         plateau = "-" if change != change else ("yes" if abs(change) <= PLATEAU_TOLERANCE else "no")
-        entry = seconds.get(job.name, {})
-        wall = entry.get("seconds")
-        wall_text = "-" if wall is None else f"{wall:.0f}" + (" (resumed: the last part only)" if entry.get("resumed") else "")
-        rows.append(f"| {job.name} | {curve[-1]['step']} | {curve[0]['val/action_l1']:.4f} -> "
-                    f"{curve[-1]['val/action_l1']:.4f} | {100 * change:+.1f}% | {plateau} | "
+        timing = seconds.get(job.name, {})
+        wall = timing.get("seconds")
+        wall_text = "-" if wall is None else f"{wall:.0f}" + (" (resumed: the last part only)" if timing.get("resumed") else "")
+        rows.append(f"| {job.name} | {summary['steps']} | {summary['first']:.4f} -> "
+                    f"{summary['last']:.4f} | {100 * change:+.1f}% | {plateau} | "
                     f"{wall_text} |")
     if not rows:
         return []
@@ -190,6 +193,29 @@ HEAD_COLOURS = {"l1": "tab:gray", "euclidean": "tab:blue", "lie": "tab:red", "so
                 "rotmat9": "tab:green", "rot6d": "tab:purple"}
 
 
+def cell_curves(plan: ExperimentPlan) -> list[tuple[TrainJob, dict[str, Any]]]:
+    """Every cell trained so far (this block's and earlier blocks'), with its validation record: from its run
+    directory while that exists, else from the results' ledger (``training_curves``)."""
+    out = []
+    for job in plan.grid_jobs or plan.train_jobs:
+        entry = cell_curve(plan.output_dir / CURVES_FILE, job.name, job.run_dir, job.done())
+        if entry is not None:
+            out.append((job, entry))
+    return out
+
+
+def _older_figures(plan: ExperimentPlan) -> list[str]:
+    """Figures of cells whose curves only the ledger's transcribed summaries keep (one line per figure)."""
+    figures: dict[str, list[str]] = {}
+    for job, entry in cell_curves(plan):
+        if entry.get("figure"):
+            figures.setdefault(entry["figure"], []).append(job.name)
+    doc = Path(plan.config.docs_path or ".")
+    return [f"Learning curves of {', '.join(names)} (their run directories were deleted before the ledger kept "
+            f"curves; the table's rows for them are transcribed):\n\n![learning curves, earlier cells]"
+            f"({_relative(plan.output_dir / fig, doc)})" for fig, names in sorted(figures.items())]
+
+
 def plot_learning_curves(plan: ExperimentPlan, path: Path) -> Path | None:
     """Validation action error (raw units, mean |a_pred - a_true|) over steps, one line per trained policy."""
     import matplotlib
@@ -197,15 +223,12 @@ def plot_learning_curves(plan: ExperimentPlan, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vla_lie_head.training import read_metrics
-
     fig, ax = plt.subplots(figsize=(6.5, 4))
     drawn = set()
-    for job in plan.grid_jobs or plan.train_jobs:  # every cell trained so far, not only this block's
-        rows = [r for r in read_metrics(job.run_dir) if r.get("split") == "val"] if job.done() else []
-        if not rows:
-            continue
-        ax.plot([r["step"] for r in rows], [r["val/action_l1"] for r in rows], color=HEAD_COLOURS.get(job.head),
+    for job, entry in cell_curves(plan):
+        if not entry.get(METRIC):
+            continue  # a transcribed summary: its curve is in the figure its entry names
+        ax.plot(entry["step"], entry[METRIC], color=HEAD_COLOURS.get(job.head),
                 alpha=0.7, label=None if job.head in drawn else job.head)
         drawn.add(job.head)
     if not drawn:
@@ -249,6 +272,8 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     figures = [f"![success per head]({_relative(report / 'summary.png', out)})"]
     if curves is not None:
         figures.append(f"![learning curves]({_relative(curves, out)})")
+    if _older_figures(plan):
+        figures += ["", *_older_figures(plan)]
     lines = [f"# Trained heads in the real simulator (issue 23): {cfg.name}", "",
              "Written by `python scripts/run_experiment.py --config <the experiment's YAML>` "
              f"(mode {cfg.mode}, name {cfg.name}).", "",
