@@ -26,7 +26,7 @@ def main() -> None:
     p.add_argument("--keep-failed", action="store_true", help="also write demos whose replay fails")
     a = p.parse_args()
     configure_headless()
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(message)s", force=True)  # robosuite set up the root logger first
     s = regenerate_suite(a.suite, a.raw_dir, a.target_dir,
                          RegenerateConfig(resolution=a.resolution, keep_failed=a.keep_failed), a.tasks)
     print(f"{s['kept']}/{s['demos']} demos kept, {s['noops']} no-op actions dropped -> {a.target_dir}")

@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import h5py
 import numpy as np
+from tqdm.auto import tqdm
 
 from vla_lie_head.utils.rendering import configure_headless_rendering
 
@@ -107,7 +108,7 @@ def _demo_keys(data: h5py.Group) -> list[str]:
     return sorted(keys, key=lambda k: int(k[5:]))
 
 
-def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig,
+def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig, progress: bool = True,
                     **replay_kwargs: Any) -> dict[str, Any]:
     """Replay every demo of ``src`` in ``env`` and write the kept ones to ``dst``; returns a report.
 
@@ -120,7 +121,7 @@ def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig
         if "data" not in fin:
             raise ValueError(f"{src}: missing top-level group 'data'; not a LIBERO demonstration file")
         data = fin["data"]
-        for key in _demo_keys(data):
+        for key in tqdm(_demo_keys(data), desc=f"replay {src.name[:48]}", unit="demo", disable=not progress):
             d = data[key]
             for name in ("actions", "states", "robot_states"):
                 if name not in d:
