@@ -223,3 +223,33 @@ def test_a_head_with_the_executed_embedding_standardizes_by_its_statistics() -> 
     assert float(np.abs(want.mean - embedding_statistics(head.geometry, states).mean).max()) > 1e-3
     with pytest.raises(ValueError, match="denoiser_input.*'pose_embedding'"):
         ScoreHeadConfig(name="lie", denoiser_input="pose_embedding")
+
+
+@pytest.mark.parametrize("name", GEOMETRIES)
+def test_dof_entry_weights_balance_rotation_and_translation_and_leave_six_d_states_as_the_mean(name: str) -> None:
+    """``score_entry_weights: dof``: rotation and translation weigh 3 DOF each, however many numbers store them."""
+    from vla_lie_head.heads.score import dof_entry_weights
+
+    torch.manual_seed(0)
+    uniform, dof = _head(name, target="pose"), _head(name, target="pose", score_entry_weights="dof")
+    dof.load_state_dict(uniform.state_dict())  # the same network: only the loss's weights differ
+    feats = torch.randn(5, 4, 12)
+    acts = torch.as_tensor(np.random.default_rng(2).uniform(-1, 1, (5, 4, 7)), dtype=torch.float32)
+    t, z = uniform.draw_training_noise(acts)
+    a, b = uniform.loss_terms(feats, acts, t, z), dof.loss_terms(feats, acts, t, z)
+    w = dof_entry_weights(uniform.noise_geometry)
+    rotation = torch.ones(uniform.state_dim, dtype=torch.bool)
+    rotation[uniform.noise_geometry.translation] = False
+    assert float(w[rotation].sum()) == pytest.approx(3.0) and float(w[~rotation].sum()) == 3.0
+    if uniform.state_dim == 6:
+        assert torch.equal(a["loss_score"], b["loss_score"])  # exactly the mean
+    else:  # recompute by hand from the per-entry errors of the same noise
+        from vla_lie_head.heads.schedules import forward_noise
+        from vla_lie_head.heads.targets import target_to_state
+
+        x_t = forward_noise(uniform.noise_geometry, uniform.schedule, target_to_state(uniform.geometry, acts, "pose"),
+                            z, t)
+        err = (uniform.denoise(uniform.encode(feats), x_t, t) - z) ** 2
+        by_block = 0.5 * (err[..., rotation].mean() + err[..., ~rotation].mean())
+        assert float(b["loss_score"]) == pytest.approx(float(by_block), rel=1e-5)
+        assert float(a["loss_score"]) == pytest.approx(float(err.mean()), rel=1e-6)

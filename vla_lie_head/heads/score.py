@@ -26,6 +26,11 @@ Loss (the paper's eq. "loss": ``lambda_s L_score + lambda_p L_pos + lambda_g L_g
   clean-estimate error, which for noise prediction is ``w = var / (a std)^2 = 1 + (s n / (a std))^2`` per
   dim: exactly an unweighted MSE on the network's residual N (EDM's unit-variance training target). Our
   ``t`` is log-uniform in ``s``, not EDM's log-normal, so high levels weigh more than in EDM.
+  ``score_entry_weights: dof`` weighs the rotation block and the translation block by their degrees of
+  freedom (3 each) instead of by how many numbers store them: a flat rotation matrix (9) or 6-D frame (6)
+  otherwise takes 75% / 67% of the mean, where every twist state gives rotation 50%. Each rotation entry
+  gets ``3 / (state_dim - 3)``, the loss is ``sum_i w_i err_i / sum_i w_i``: for the 6-D states exactly the
+  mean.
 * ``L_pos``: our choice, since the paper only says "mean squared error on translation components".
   We take the clean estimate ``x0_hat = geometry.clean_estimate(x_t, z_hat, s_t)`` (exactly the one
   the sampler uses) and penalize ``mean (v(x0_hat) - a_t v(x_0))^2`` over the 3 translation
@@ -77,6 +82,7 @@ from vla_lie_head.normalization import DimensionStatistics
 
 PRIORS = ("standard", "data", "marginal")
 LOSS_WEIGHTINGS = ("none", "edm")
+SCORE_ENTRY_WEIGHTS = ("uniform", "dof")
 DENOISER_INPUTS = ("state", "embedding", "executed_embedding")
 SKIPS = ("flat", "tangent")
 POS_LOSS_COORDINATES = ("state", "executed")
@@ -122,6 +128,8 @@ class ScoreHeadConfig:
     # coordinates at the data's group mean (geometry.relative / geometry.mean); the same for the flat geometries
     skip: str = "flat"
     loss_weighting: str = "none"  # "none" | "edm" (unit weight on the network residual, see the docstring)
+    # L_score's weight per state entry: "uniform" (the mean) | "dof" (rotation and translation by their 3 DOF each)
+    score_entry_weights: str = "uniform"
     sigma_in_data_std: bool = False  # noise level per state dim in units of the data's std
 
     def __post_init__(self) -> None:
@@ -130,7 +138,8 @@ class ScoreHeadConfig:
         if self.geometry is None:
             self.geometry = self.name
         choices = {"geometry": sorted(GEOMETRIES), "target": TARGETS, "prior": PRIORS,
-                   "loss_weighting": LOSS_WEIGHTINGS, "denoiser_input": DENOISER_INPUTS,
+                   "loss_weighting": LOSS_WEIGHTINGS, "score_entry_weights": SCORE_ENTRY_WEIGHTS,
+                   "denoiser_input": DENOISER_INPUTS,
                    "pos_loss_coordinates": POS_LOSS_COORDINATES, "skip": SKIPS, "conditioning": CONDITIONINGS}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
@@ -318,7 +327,11 @@ class ScoreMatchingHead(ActionHead):
         err = (z_hat - z) ** 2
         if cfg.loss_weighting == "edm":
             err = err * self.edm_weight(t)
-        loss_score = err.mean()
+        if cfg.score_entry_weights == "dof" and geo.state_dim != 6:  # a 6-D state: the mean itself, bit for bit
+            w = dof_entry_weights(geo, err.device)
+            loss_score = (err * w).sum(-1).mean() / w.sum()
+        else:
+            loss_score = err.mean()
         a, s = self.schedule.coefficients(t)
         x0_hat_scaled = geo.clean_estimate(x_t, z_hat, s)  # estimates a_t x0 (= x0 for ve)
         a = a[:, None, None]
@@ -388,6 +401,13 @@ class ScoreMatchingHead(ActionHead):
         grip = gripper_to_libero(self.gripper(features.to(self.param_dtype)))
         chunk = torch.cat([pose, grip[..., None]], dim=-1)
         return (chunk, trajectory) if return_trajectory else chunk
+
+
+def dof_entry_weights(geometry: ActionGeometry, device: torch.device | None = None) -> torch.Tensor:
+    """Per state entry: 1 for the 3 translation entries, ``3 / (state_dim - 3)`` for the rotation's."""
+    w = torch.full((geometry.state_dim,), 3.0 / (geometry.state_dim - 3), device=device)
+    w[geometry.translation] = 1.0
+    return w
 
 
 def build_score_head(cfg: ScoreHeadConfig, feature_dim: int, action_stats: DimensionStatistics,
