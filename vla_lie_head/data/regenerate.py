@@ -31,6 +31,7 @@ import h5py
 import numpy as np
 from tqdm.auto import tqdm
 
+from vla_lie_head.utils.atomic import update_json_file
 from vla_lie_head.utils.rendering import configure_headless_rendering
 
 from .noops import NOOP_THRESHOLD, is_noop
@@ -207,6 +208,12 @@ def _check_same_config(metainfo: Path, suite: str, cfg: RegenerateConfig) -> dic
         old = json.loads(metainfo.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"{metainfo}: not valid JSON ({e}); move it away to regenerate into this directory") from e
+    return _check_summary(metainfo, old, suite, cfg)
+
+
+def _check_summary(metainfo: Path, old: dict | None, suite: str, cfg: RegenerateConfig) -> dict | None:
+    if old is None:
+        return None
     theirs = (old.get("suite"), old.get("config"))
     ours = (suite, json.loads(json.dumps(cfg.__dict__)))
     if theirs != ours:
@@ -222,16 +229,10 @@ def merge_metainfo(metainfo: Path, suite: str, cfg: RegenerateConfig, reports: l
     side, since a replay is single-threaded); each keeps the others' files in the summary instead of
     replacing it with its own. A lock makes the read-modify-write one step, and the write is atomic.
     """
-    import fcntl
-
-    metainfo.parent.mkdir(parents=True, exist_ok=True)
-    with open(metainfo.with_name(metainfo.name + ".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        old = _check_same_config(metainfo, suite, cfg)
-        files = {r["file"]: r for r in (old or {}).get("files", [])}
+    def merged(old: dict) -> dict:
+        _check_summary(metainfo, old or None, suite, cfg)
+        files = {r["file"]: r for r in old.get("files", [])}
         files.update({r["file"]: r for r in reports})
-        summary = _summary(suite, cfg, [files[name] for name in sorted(files)])
-        tmp = metainfo.with_name(metainfo.name + ".tmp")
-        tmp.write_text(json.dumps(summary, indent=2, default=str))
-        tmp.replace(metainfo)
-    return summary
+        return _summary(suite, cfg, [files[name] for name in sorted(files)])
+
+    return update_json_file(metainfo, merged, "the regenerated suite's summary")

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from vla_lie_head.utils.atomic import update_json_file
 from vla_lie_head.utils.config import to_dict
 
 from .plan import ExperimentPlan, TrainJob, closed_loop_report_command, closed_loop_report_dir, variant_suffix
@@ -27,13 +28,9 @@ EVAL_SECONDS_FILE = "evaluation_seconds.json"
 
 
 def _record(path: Path, name: str, value: dict[str, Any]) -> None:
-    """Add one entry to a small JSON ledger, atomically (a crash keeps every earlier entry)."""
-    data = json.loads(path.read_text()) if path.is_file() else {}
-    data[name] = value
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
-    tmp.replace(path)
+    """Add one entry to a small JSON ledger, atomically and under a lock (a crash keeps every earlier entry;
+    blocks run side by side keep each other's)."""
+    update_json_file(path, lambda data: {**data, name: value}, "a closed-loop cost ledger")
 
 
 def run_closed_loop(plan: ExperimentPlan, progress: Callable[[str], None] = print) -> Path:

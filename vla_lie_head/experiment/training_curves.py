@@ -16,6 +16,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vla_lie_head.utils.atomic import update_json_file
+
 CURVES_FILE = "validation_curves.json"
 METRIC = "val/action_l1"
 
@@ -30,13 +32,9 @@ def read_ledger(path: Path) -> dict[str, dict[str, Any]]:
 
 
 def write_entry(path: Path, name: str, entry: dict[str, Any]) -> None:
-    """Add or replace one cell's entry, atomically (a crash keeps every earlier entry)."""
-    data = read_ledger(path)
-    data[name] = entry
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    tmp.replace(path)
+    """Add or replace one cell's entry, atomically and under a lock (a crash keeps every earlier entry; blocks
+    run side by side keep each other's)."""
+    update_json_file(path, lambda data: {**data, name: entry}, "the closed loop's validation-curve ledger", indent=1)
 
 
 def curve_from_run(run_dir: Path) -> dict[str, list] | None:

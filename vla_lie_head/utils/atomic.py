@@ -1,4 +1,6 @@
-"""Replacing a directory atomically: the policy directory and the training checkpoints share this.
+"""Atomic writes: a directory replaced whole (the policy directory and the training checkpoints share this),
+and a small JSON ledger updated as one locked read-modify-write (the closed loop's cost and curve ledgers,
+the regenerated suite's metainfo).
 
 A directory is written under a temporary name beside its final place and renamed into place only when
 complete; an existing copy is first renamed away and deleted last, so a crash at any point leaves either
@@ -51,3 +53,43 @@ def write_directory_atomically(directory: str | Path, write: Callable[[Path], No
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return directory
+
+
+def update_json_file(path: str | Path, update: Callable[[dict], dict], what: str, indent: int = 2) -> dict:
+    """Read-modify-write a small JSON object file as one step: the new object is ``update(old)``.
+
+    Several processes may keep one ledger (two blocks of a grid run side by side on a bigger machine): a
+    blocking ``flock`` on ``.<name>.lock`` beside the file serializes them, so no process writes over
+    another's entry, and the write goes through a private temporary file renamed into place, so a crash
+    keeps the previous version whole. ``what`` names the file's role in the error for bad JSON.
+    """
+    import fcntl
+    import json
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(f".{path.name}.lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or when the process dies
+        try:
+            old = json.loads(path.read_text()) if path.is_file() else {}
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: not valid JSON ({e}); {what}") from e
+        if not isinstance(old, dict):
+            raise ValueError(f"{path}: expected a JSON object, got {type(old).__name__}; {what}")
+        new = update(old)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(json.dumps(new, indent=indent, sort_keys=True, default=str))
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    return new
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
