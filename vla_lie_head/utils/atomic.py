@@ -10,6 +10,8 @@ trash name, which the next write removes), never a half-written one.
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
 import shutil
 import tempfile
@@ -30,8 +32,7 @@ def swap_in_directory(tmp: Path, final: Path, trash: Path) -> None:
 
 def respect_umask(root: Path) -> None:
     """``mkdtemp`` makes a private (0700) directory; give the tree the modes the umask allows."""
-    mask = os.umask(0)
-    os.umask(mask)
+    mask = _umask()
     for path in [root, *root.rglob("*")]:
         path.chmod((0o777 if path.is_dir() else 0o666) & ~mask)
 
@@ -63,9 +64,6 @@ def update_json_file(path: str | Path, update: Callable[[dict], dict], what: str
     another's entry, and the write goes through a private temporary file renamed into place, so a crash
     keeps the previous version whole. ``what`` names the file's role in the error for bad JSON.
     """
-    import fcntl
-    import json
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path.with_name(f".{path.name}.lock"), "a") as lock:
@@ -81,7 +79,7 @@ def update_json_file(path: str | Path, update: Callable[[dict], dict], what: str
         try:
             with os.fdopen(fd, "w") as fh:
                 fh.write(json.dumps(new, indent=indent, sort_keys=True, default=str))
-            os.chmod(tmp, 0o666 & ~_umask())
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private (0600)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
