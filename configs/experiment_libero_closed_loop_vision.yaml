@@ -17,4 +17,6 @@ closed_loop:
   trials_per_task: 50
   eval_seeds: [0]
   eval_workers: 2
+  # rendered as the demos were (128 px), not at the harness's default 256 px: the policy's frames in training
+  eval_resolution: 128
   comparisons: [[lie, l1]]

@@ -218,3 +218,21 @@ def test_training_results_reach_the_ledger_as_each_run_ends_and_a_resumed_run_sa
     assert seen[0] == ("t0-l1-seed0", True)  # the fast run was handed over while the slow one still ran
     assert [r["name"] for r in results] == ["t1-l1-seed0", "t0-l1-seed0"]  # returned in the plan's order
     assert [r["resumed"] for r in results] == [True, False] and all(r["status"] == "ok" for r in results)
+
+
+def test_condition_b_is_evaluated_at_the_resolution_its_demos_were_rendered_at():
+    """configs/experiment_libero_closed_loop_vision.yaml trains on the 128-px demos, so its evaluation renders
+    128-px frames (``--set resolution=128``, part of each record's identity); condition (a) renders no camera and
+    keeps the harness's default."""
+    pytest.importorskip("libero.libero")
+    vision = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision.yaml")
+    state = load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml")
+    assert vision.closed_loop.eval_resolution == 128 and state.closed_loop.eval_resolution is None
+    ev = make_plan(vision).eval_jobs[0]
+    assert ev.command[-4:] == ["--set", "noise_seeding=chunk", "--set", "resolution=128"]
+    assert not any(a.startswith("resolution=") for a in make_plan(state).eval_jobs[0].command)
+    for bad, said in (("0", "expected a positive int"), ("true", "expected an integer or null"),
+                      ("1.5", "expected an integer or null")):
+        with pytest.raises(ValueError, match=f"closed_loop.eval_resolution: {said}"):
+            load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision.yaml",
+                                   [f"closed_loop.eval_resolution={bad}"])

@@ -76,6 +76,9 @@ class ClosedLoopConfig:
     # The harness's sampler seeding (libero_eval.protocol.NOISE_SEEDINGS). Another value than "chunk" evaluates
     # the same trained policies again, into episodes-noise-<value>/ and report-noise-<value>/ beside the default's.
     noise_seeding: str = "chunk"
+    # The simulator's camera resolution in evaluation (None: the harness's default, OFT's 256 px). A policy that
+    # reads images should see frames rendered as its training frames were (the scripted demos: 128 px).
+    eval_resolution: int | None = None
     exploratory: bool = False  # a grid added after seeing results: the document titles its comparisons so
 
     def __post_init__(self) -> None:
@@ -88,6 +91,9 @@ class ClosedLoopConfig:
 
         if self.noise_seeding not in NOISE_SEEDINGS:
             raise ValueError(f"closed_loop.noise_seeding: expected one of {NOISE_SEEDINGS}, got {self.noise_seeding!r}")
+        if self.eval_resolution is not None and self.eval_resolution < 1:  # the loader checks the type
+            raise ValueError(f"closed_loop.eval_resolution: expected a positive int (pixels) or null, "
+                             f"got {self.eval_resolution!r}")
         if self.trials_per_task < 1 or self.eval_workers < 1:
             raise ValueError("closed_loop.trials_per_task and closed_loop.eval_workers must be >= 1")
 

@@ -174,6 +174,8 @@ def _closed_loop_plan(cfg: ExperimentConfig) -> ExperimentPlan:
                             "--trials-per-task", str(cl.trials_per_task), "--workers", str(cl.eval_workers),
                             "--name", job.name, "--group", head, "--training-seed", str(seed), "--out", str(eval_out),
                             "--set", f"noise_seeding={cl.noise_seeding}"]
+                if cl.eval_resolution is not None:
+                    eval_cmd += ["--set", f"resolution={cl.eval_resolution}"]
                 eval_jobs.append(EvalJob(job.name, job.policy_dir, cl.trials_per_task * len(cl.eval_seeds),
                                          eval_out, eval_cmd))
     planned = {j.name for j in eval_jobs}
