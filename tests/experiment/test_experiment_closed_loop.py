@@ -236,3 +236,17 @@ def test_condition_b_is_evaluated_at_the_resolution_its_demos_were_rendered_at()
         with pytest.raises(ValueError, match=f"closed_loop.eval_resolution: {said}"):
             load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision.yaml",
                                    [f"closed_loop.eval_resolution={bad}"])
+
+
+def test_condition_bs_second_budget_differs_from_the_first_only_in_its_steps():
+    """configs/experiment_libero_closed_loop_vision_v2.yaml: v1 of condition (b) with 32000 steps (the issue's
+    ~1 CPU-hour at v1's measured rate) and the decay at 3/4 of them; its own name and document."""
+    from vla_lie_head.utils.config import to_dict
+
+    v1 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision.yaml"))
+    v2 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision_v2.yaml"))
+    assert v2["closed_loop"].pop("train_overrides") == ["optim.max_steps=32000", "optim.num_steps_before_decay=24000"]
+    assert v1["closed_loop"].pop("train_overrides") == []
+    for key in ("name", "docs_path"):
+        assert v1.pop(key) != v2.pop(key)
+    assert v1 == v2
