@@ -159,15 +159,22 @@ def test_transcribed_rows_of_deleted_runs_stay_in_the_table_and_name_their_figur
 def test_the_second_grid_differs_from_the_first_only_in_its_declared_budget():
     """v2 (configs/experiment_libero_closed_loop_v2.yaml) is v1 with 4x the training steps for every head alike:
     same demos, tasks, heads, seeds, trials and comparisons; its own name, outputs and document."""
+    assert_differs_only_in_budget("experiment_libero_closed_loop.yaml", "experiment_libero_closed_loop_v2.yaml",
+                                  ["optim.max_steps=16000", "optim.num_steps_before_decay=12000"])
+
+
+def assert_differs_only_in_budget(first: str, second: str, overrides: list[str]) -> None:
+    """``configs/<second>`` is ``configs/<first>`` with ``overrides`` as its training overrides, its own name and
+    document, and nothing else changed."""
     from vla_lie_head.utils.config import to_dict
 
-    v1 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop.yaml"))
-    v2 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml"))
-    assert v2["closed_loop"].pop("train_overrides") == ["optim.max_steps=16000", "optim.num_steps_before_decay=12000"]
-    assert v1["closed_loop"].pop("train_overrides") == []
+    a = to_dict(load_experiment_config(ROOT / "configs" / first))
+    b = to_dict(load_experiment_config(ROOT / "configs" / second))
+    assert b["closed_loop"].pop("train_overrides") == overrides
+    assert a["closed_loop"].pop("train_overrides") == []
     for key in ("name", "docs_path"):
-        assert v1.pop(key) != v2.pop(key)
-    assert v1 == v2
+        assert a.pop(key) != b.pop(key)
+    assert a == b
 
 
 def test_the_episode_noise_variant_reevaluates_v2s_policies_beside_its_episodes():
@@ -241,12 +248,6 @@ def test_condition_b_is_evaluated_at_the_resolution_its_demos_were_rendered_at()
 def test_condition_bs_second_budget_differs_from_the_first_only_in_its_steps():
     """configs/experiment_libero_closed_loop_vision_v2.yaml: v1 of condition (b) with 32000 steps (the issue's
     ~1 CPU-hour at v1's measured rate) and the decay at 3/4 of them; its own name and document."""
-    from vla_lie_head.utils.config import to_dict
-
-    v1 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision.yaml"))
-    v2 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_vision_v2.yaml"))
-    assert v2["closed_loop"].pop("train_overrides") == ["optim.max_steps=32000", "optim.num_steps_before_decay=24000"]
-    assert v1["closed_loop"].pop("train_overrides") == []
-    for key in ("name", "docs_path"):
-        assert v1.pop(key) != v2.pop(key)
-    assert v1 == v2
+    assert_differs_only_in_budget("experiment_libero_closed_loop_vision.yaml",
+                                  "experiment_libero_closed_loop_vision_v2.yaml",
+                                  ["optim.max_steps=32000", "optim.num_steps_before_decay=24000"])
