@@ -111,12 +111,10 @@ def scenes_for(task: DeltaTask, n: int, seed: int):
     return scenes, torch.as_tensor(np.concatenate([task.rot_scale * a[..., 3:6], a[..., 0:3]], -1))
 
 
-def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: str = "euclidean",
-                        seed: int = 0, overrides: dict | None = None, weights: str | None = None,
-                        empirical: bool = False) -> list[dict]:
-    """Train ``head`` on ``delta`` with the study's settings (``steps`` overridden), or load the study run's
-    ``weights``, and measure it: :func:`level_errors` (closed-form exact denoiser, euclidean's twist state) or,
-    for any other head or with ``empirical``, :func:`geometry_level_errors`."""
+def trained_policy(steps: int, config: str = "configs/study.yaml", head: str = "euclidean", seed: int = 0,
+                   overrides: dict | None = None, weights: str | None = None):
+    """``(policy, task, study config)``: ``head`` trained on ``delta`` with the study's settings (``steps``
+    overridden, validated once at the end), or the study run's ``weights`` loaded into the same model."""
     from vla_lie_head.utils.config import from_dict, to_dict
 
     from .config import load_study_config
@@ -138,6 +136,15 @@ def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: st
         policy.eval()
     else:
         policy, _ = train_run(task, head, seed, train, settings)
+    return policy, task, cfg
+
+
+def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: str = "euclidean",
+                        seed: int = 0, overrides: dict | None = None, weights: str | None = None,
+                        empirical: bool = False) -> list[dict]:
+    """Measure :func:`trained_policy`'s head: :func:`level_errors` (closed-form exact denoiser, euclidean's twist
+    state) or, for any other head or with ``empirical``, :func:`geometry_level_errors`."""
+    policy, task, _ = trained_policy(steps, config, head, seed, overrides, weights)
     scenes, _ = scenes_for(task, 256, 5)   # the same scenes (seed 5) as geometry_level_errors draws
     with torch.no_grad():
         cond = policy.head.encode(policy.encoder(torch.as_tensor(scenes.obs)))
@@ -150,6 +157,22 @@ def trained_head_errors(steps: int, config: str = "configs/study.yaml", head: st
     return level_errors(lambda x, t: policy.head.denoise(cond, x, t), task, 256, sigma_min=s_min, sigma_max=s_max)
 
 
+def hybrid_rows(steps: int, config: str, head: str, seed: int, overrides: dict | None = None,
+                weights: str | None = None) -> list[dict]:
+    """:func:`.hybrid.hybrid_study` of :func:`trained_policy`'s head on the study's delta test set (its eval
+    settings, the sampler seeded as ``evaluate_policy`` seeds it): one row per variant, then the levels and the
+    head's on-trajectory gaps."""
+    from .evaluate import TEST_SEED
+    from .hybrid import hybrid_study, inference_levels
+
+    policy, task, cfg = trained_policy(steps, config, head, seed, overrides, weights)
+    results, gaps = hybrid_study(policy, task, cfg.eval, seed=TEST_SEED + seed)
+    rows: list[dict] = [{"variant": r.variant, **r.metrics} for r in results]
+    rows.append({"levels": inference_levels(policy.head.schedule, cfg.eval.num_inference_steps)})
+    rows.extend({"on_trajectory": True, **g} for g in gaps)
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=1000)
@@ -160,8 +183,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="the training seed")
     p.add_argument("--empirical", action="store_true",
                    help="the empirical-exact denoiser and group distances for euclidean too (comparable across heads)")
+    p.add_argument("--hybrid", action="store_true",
+                   help="sample the study's delta test set with the trained denoiser at some levels and the exact one "
+                        "at the others (vla_lie_head/study/hybrid.py) instead of the per-level table")
     args = p.parse_args()
     torch.set_num_threads(1)
+    if args.hybrid:
+        for row in hybrid_rows(args.steps, args.config, args.head, args.seed, json.loads(args.set), args.weights):
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
+        return
     for row in trained_head_errors(args.steps, args.config, args.head, args.seed, json.loads(args.set), args.weights,
                                    args.empirical):
         print(json.dumps({k: round(v, 4) for k, v in row.items()}))
