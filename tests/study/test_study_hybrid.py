@@ -54,3 +54,11 @@ def test_hybrid_ends_are_the_head_and_its_floor(head):
     assert by["exact"]["energy_distance"] < by["head"]["energy_distance"]   # a 2-step head against its floor
     assert [g["s"] for g in gaps] == pytest.approx(inference_levels(policy.head.schedule, 10))
     assert all(g["gap_rot"] > 0 and np.isfinite(g["gap_trans"]) for g in gaps)
+    if head == "rotmat9":  # the projected variants exist for the flat rotation states only
+        assert by["exact, projected each step"]["coverage"] == 1.0
+        assert "head, projected each step" in by
+        for g in gaps:   # training states noised from a valid pose: ~sqrt(6) off-manifold at the small levels
+            assert 0 < g["off_manifold_over_s_training"] < 3.5
+        assert gaps[-1]["off_manifold_over_s_training"] == pytest.approx(6 ** 0.5, rel=0.15)
+    else:
+        assert not any("projected" in v for v in by) and "off_manifold_over_s" not in gaps[0]

@@ -9,7 +9,10 @@ batch held, where its later (small-level) estimates are off as well. Splitting t
 hands the refinement to the exact denoiser; ``exact>s/head<=s`` the reverse. The variant that commits says
 which levels the shortfall lives at. Along the head's own trajectory the module also records, per step,
 how far its clean estimate is from the exact one *at the same state* (``on_trajectory_gap``), the
-sampler-side counterpart of ``diagnose``'s on-distribution gap.
+sampler-side counterpart of ``diagnose``'s on-distribution gap, and for the flat rotation states how far each
+state lies from the valid poses (``off_manifold_over_s``, against the same number for training states). For
+those states two more variants run the head and the exact denoiser with every step's clean estimate projected
+to a valid pose (``heads/projected_estimates.py``).
 
 Everything but the denoiser is the head's: its geometry, schedule, K, prior bank and generator seed, so
 ``head`` alone reproduces the head's own samples and ``exact`` alone is its floor (with this bank).
@@ -23,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from vla_lie_head.heads.projected_estimates import ProjectedEstimates, has_off_manifold_directions, project_state
 from vla_lie_head.heads.samplers import sample
 from vla_lie_head.heads.schedules import NoiseSchedule, inference_times
 from vla_lie_head.heads.targets import state_to_target, target_to_state
@@ -55,6 +59,15 @@ class HybridResult:
     metrics: dict[str, float]
 
 
+def off_manifold_over_s(geometry, x: torch.Tensor, s: float) -> float:
+    """RMS (over chunks and steps) distance of ``x`` from the nearest valid pose's state, in units of ``s``.
+
+    For a state noised from a valid pose at a small level this is ~ sqrt(number of off-manifold directions)
+    (rotmat9: 6, rot6d: 3): the yardstick for a sampler trajectory's states."""
+    d = (x - project_state(geometry, x)).pow(2).sum(-1).mean().sqrt()
+    return float(d) / s
+
+
 def _gap_recorder(head: Denoiser, exact: Denoiser, geometry, schedule: NoiseSchedule, rows: list[dict]) -> Denoiser:
     """The head's denoiser, recording per call the distance of its clean estimate from the exact one."""
 
@@ -65,8 +78,10 @@ def _gap_recorder(head: Denoiser, exact: Denoiser, geometry, schedule: NoiseSche
         a = geometry.clean_estimate(x, z_head.double(), s)
         b = geometry.clean_estimate(x, exact(x, t.double()), s)
         rot, trans = geometry.distance(a, b)
-        rows.append({"s": s, "gap_rot": float(rot.pow(2).mean().sqrt()),
-                     "gap_trans": float(trans.pow(2).mean().sqrt())})
+        row = {"s": s, "gap_rot": float(rot.pow(2).mean().sqrt()), "gap_trans": float(trans.pow(2).mean().sqrt())}
+        if has_off_manifold_directions(geometry):
+            row["off_manifold_over_s"] = off_manifold_over_s(geometry, x, s)
+        rows.append(row)
         return z_head
 
     return denoise
@@ -100,10 +115,16 @@ def hybrid_study(policy, task: StudyTask, eval_cfg: EvalConfig, switches: tuple[
     for s in switches:
         variants[f"head>{s}/exact<={s}"] = split_denoiser(net, exact, head.schedule, s)
         variants[f"exact>{s}/head<={s}"] = split_denoiser(exact, net, head.schedule, s)
+    projected = has_off_manifold_directions(head.geometry)
+    if projected:  # the same two denoisers with every step's clean estimate projected to a valid pose
+        variants["head, projected each step"] = net
+        variants["exact, projected each step"] = exact
     results = []
     for name, denoise in variants.items():
+        geometry = ProjectedEstimates(head.noise_geometry) if name.endswith("projected each step") \
+            else head.noise_geometry
         with torch.no_grad():
-            x0, _ = sample(head.noise_geometry, head.schedule, denoise, (n * m, head.chunk_size, head.state_dim),
+            x0, _ = sample(geometry, head.schedule, denoise, (n * m, head.chunk_size, head.state_dim),
                            num_steps=eval_cfg.num_inference_steps, generator=torch.Generator().manual_seed(seed),
                            prior_bank=head.prior_bank)
         pose = state_to_target(head.geometry, x0.double(), head.cfg.target).numpy()
@@ -111,6 +132,13 @@ def hybrid_study(policy, task: StudyTask, eval_cfg: EvalConfig, switches: tuple[
         metrics = sample_metrics(task, test, chunk)
         results.append(HybridResult(name, {k: metrics[k] for k in
                                            ("energy_distance", "coverage", "precision", "mode_weight_error")}))
+    if projected:  # the yardstick: states noised from the bank at the same levels
+        gen = torch.Generator().manual_seed(seed)
+        x0 = bank_states[:, 0].repeat_interleave(m, 0)
+        for g in gaps:
+            g["off_manifold_over_s_training"] = off_manifold_over_s(
+                head.geometry, head.geometry.perturb(x0, torch.randn(x0.shape, generator=gen, dtype=x0.dtype),
+                                                     g["s"]), g["s"])
     return results, gaps
 
 
