@@ -221,8 +221,8 @@ def test_a_head_with_the_executed_embedding_standardizes_by_its_statistics() -> 
     np.testing.assert_allclose(head.embed_mean.numpy(), want.mean, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(head.embed_std.numpy(), want.std, rtol=1e-6, atol=1e-7)
     assert float(np.abs(want.mean - embedding_statistics(head.geometry, states).mean).max()) > 1e-3
-    with pytest.raises(ValueError, match="denoiser_input.*'pose_embedding'"):
-        ScoreHeadConfig(name="lie", denoiser_input="pose_embedding")
+    with pytest.raises(ValueError, match="denoiser_input.*'pose_features'"):
+        ScoreHeadConfig(name="lie", denoiser_input="pose_features")
 
 
 @pytest.mark.parametrize("name", GEOMETRIES)
@@ -253,3 +253,27 @@ def test_dof_entry_weights_balance_rotation_and_translation_and_leave_six_d_stat
         by_block = 0.5 * (err[..., rotation].mean() + err[..., ~rotation].mean())
         assert float(b["loss_score"]) == pytest.approx(float(by_block), rel=1e-5)
         assert float(a["loss_score"]) == pytest.approx(float(err.mean()), rel=1e-6)
+
+
+@pytest.mark.parametrize("name", GEOMETRIES)
+def test_the_pose_embedding_is_the_nearest_valid_pose(name: str) -> None:
+    """``denoiser_input: pose_embedding``: [vec R, executed translation] of the valid pose nearest the state, for
+    every geometry (for lie / so3xr3 the executed embedding itself), and a head trains and samples with it."""
+    from vla_lie_head.heads.targets import denoiser_embedding
+
+    geo = build_geometry(name)
+    gen = torch.Generator().manual_seed(3)
+    x = geo.perturb(geo.twist_to_state(0.3 * torch.randn(16, 6, generator=gen, dtype=torch.float64)),
+                    torch.randn(16, geo.state_dim, generator=gen, dtype=torch.float64), 0.5)
+    e = denoiser_embedding(geo, x, "delta", pose=True)
+    R = e[:, :9].reshape(16, 3, 3)
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand(16, 3, 3), atol=1e-9)
+    assert torch.equal(e[:, 9:], executed_translation(geo, x, "delta"))
+    if geo.is_lie_group:
+        assert torch.allclose(e, denoiser_embedding(geo, x, "delta"))
+    head = _head(name, denoiser_input="pose_embedding", precondition=False)
+    feats = torch.randn(8, 4, 12, generator=gen)
+    acts = torch.rand(8, 4, 7, generator=gen) * 2 - 1
+    loss, _ = head.loss(feats, acts)
+    loss.backward()
+    assert torch.isfinite(loss) and head.predict(feats).shape == (8, 4, 7)

@@ -83,7 +83,7 @@ from vla_lie_head.normalization import DimensionStatistics
 PRIORS = ("standard", "data", "marginal")
 LOSS_WEIGHTINGS = ("none", "edm")
 SCORE_ENTRY_WEIGHTS = ("uniform", "dof")
-DENOISER_INPUTS = ("state", "embedding", "executed_embedding")
+DENOISER_INPUTS = ("state", "embedding", "executed_embedding", "pose_embedding")
 SKIPS = ("flat", "tangent")
 POS_LOSS_COORDINATES = ("state", "executed")
 
@@ -115,6 +115,8 @@ class ScoreHeadConfig:
     # axis-angle cut) | "embedding": geometry.embed, continuous and one-to-one for every geometry |
     # "executed_embedding": the same with the executed translation (targets.denoiser_embedding; differs from
     # "embedding" only for lie on delta targets, where exp(x)'s translation J_l(omega) v is not the commanded a[0:3])
+    # | "pose_embedding": [vec R, executed translation] of the valid pose nearest the state, for every geometry (a
+    # flat rotation state's off-manifold entries do not reach the network; for lie / so3xr3 = executed_embedding)
     denoiser_input: str = "state"
     # L_pos compares "state": the state's translation coordinates (for lie on poses J_l^-1 p) | "executed":
     # the position the controller executes (targets.executed_translation), the same quantity for every geometry
@@ -196,7 +198,8 @@ class ScoreMatchingHead(ActionHead):
         self.denoiser = ChunkDenoiser(
             feature_dim, cfg.chunk_size, cfg.width, cfg.num_layers, cfg.num_attention_heads,
             cfg.mlp_ratio, cfg.noise_embedding_dim, twist_dim=self.state_dim,
-            input_dim=self.geometry.embedding_dim if embed else self.state_dim, conditioning=cfg.conditioning,
+            input_dim=(12 if cfg.denoiser_input == "pose_embedding" else self.geometry.embedding_dim) if embed
+            else self.state_dim, conditioning=cfg.conditioning,
         )
         self.gripper = GripperClassifier(feature_dim, cfg.gripper_hidden_dim)
         if state_stats is None:
@@ -217,7 +220,7 @@ class ScoreMatchingHead(ActionHead):
                 self.register_buffer("skip_center", center.float())
                 self.register_buffer("skip_std", torch.as_tensor(spread.std, dtype=torch.float32))
             if embed:
-                es = embedding_statistics(self.geometry, states, self._embedding_target)
+                es = embedding_statistics(self.geometry, states, self._embedding_target, self._pose_embedding)
                 self.register_buffer("embed_mean", torch.as_tensor(es.mean, dtype=torch.float32))
                 self.register_buffer("embed_std", torch.as_tensor(es.std, dtype=torch.float32))
             if cfg.prior == "marginal":
@@ -247,7 +250,11 @@ class ScoreMatchingHead(ActionHead):
     @property
     def _embedding_target(self) -> str | None:
         """The target whose executed translation the embedding carries (None: the geometry's own embedding)."""
-        return self.cfg.target if self.cfg.denoiser_input == "executed_embedding" else None
+        return self.cfg.target if self.cfg.denoiser_input in ("executed_embedding", "pose_embedding") else None
+
+    @property
+    def _pose_embedding(self) -> bool:
+        return self.cfg.denoiser_input == "pose_embedding"
 
     @property
     def noise_geometry(self) -> ActionGeometry | ScaledNoiseGeometry:
@@ -277,7 +284,7 @@ class ScoreMatchingHead(ActionHead):
         centered = x_t.float() - a * self.twist_mean
         var = (a * self.twist_std) ** 2 + sn**2
         if self.cfg.denoiser_input != "state":
-            e = denoiser_embedding(self.geometry, x_t.float(), self._embedding_target)
+            e = denoiser_embedding(self.geometry, x_t.float(), self._embedding_target, self._pose_embedding)
             x_in = (e - a * self.embed_mean) / torch.sqrt((a * self.embed_std) ** 2 + s**2)
         else:
             x_in = centered / torch.sqrt(var)

@@ -108,7 +108,8 @@ def default_state_statistics(geometry: ActionGeometry, stats: DimensionStatistic
     return StateStatistics.from_states(default_target_states(geometry, stats, target))
 
 
-def denoiser_embedding(geometry: ActionGeometry, x: torch.Tensor, target: str | None) -> torch.Tensor:
+def denoiser_embedding(geometry: ActionGeometry, x: torch.Tensor, target: str | None, pose: bool = False
+                       ) -> torch.Tensor:
     """The continuous embedding a denoiser sees: ``geometry.embed(x)`` (``target`` None), or for a group geometry
     ``[vec R(x), executed_translation(x)]``: the rotation and the position the controller executes.
 
@@ -116,16 +117,24 @@ def denoiser_embedding(geometry: ActionGeometry, x: torch.Tensor, target: str | 
     SO(3) x R^3), and ``lie``'s stored ``v`` is that commanded ``a[0:3]``; the translation of ``exp_SE3(omega, v)``,
     ``J_l(omega) v``, is a pose no controller executes, and the denoiser would have to undo the coupling to compare
     it with anything. For ``pose`` targets and for ``so3xr3`` the two embeddings coincide; a flat geometry's
-    embedding is its own state either way."""
+    embedding is its own state either way.
+
+    ``pose`` (``denoiser_input: pose_embedding``): ``[vec R, executed translation]`` of the valid pose nearest ``x``
+    for every geometry (``state_to_pose``: the SVD / Gram-Schmidt projection of a flat rotation state), so a flat
+    state's off-manifold entries do not reach the network; for the group geometries the same as above."""
+    if pose:
+        if target is None:
+            raise ValueError("denoiser_embedding: the pose embedding needs the target (delta or pose)")
+        return torch.cat([geometry.state_to_pose(x)[0].flatten(-2), executed_translation(geometry, x, target)], dim=-1)
     if target is None or not geometry.is_lie_group:
         return geometry.embed(x)
     return torch.cat([geometry.raw_rotation(x).flatten(-2), executed_translation(geometry, x, target)], dim=-1)
 
 
-def embedding_statistics(geometry: ActionGeometry, states: torch.Tensor, target: str | None = None
-                         ) -> StateStatistics:
+def embedding_statistics(geometry: ActionGeometry, states: torch.Tensor, target: str | None = None,
+                         pose: bool = False) -> StateStatistics:
     """Mean and std (12,) of :func:`denoiser_embedding` of clean target states."""
-    return StateStatistics.from_states(denoiser_embedding(geometry, torch.as_tensor(states).double(), target))
+    return StateStatistics.from_states(denoiser_embedding(geometry, torch.as_tensor(states).double(), target, pose))
 
 
 def executed_translation(geometry: ActionGeometry, x: torch.Tensor, target: str) -> torch.Tensor:
