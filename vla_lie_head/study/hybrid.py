@@ -6,8 +6,11 @@ distribution). A sampler never sees those states after its first step; it sees i
 denoiser that is a little off at the mode-deciding levels can steer the trajectory to states no training
 batch held, where its later (small-level) estimates are off as well. Splitting the sampler at a level
 ``s_switch`` separates the two: ``head>s/exact<=s`` keeps the trained network where the mode is chosen and
-hands the refinement to the exact denoiser; ``exact>s/head<=s`` the reverse. The variant that commits says
-which levels the shortfall lives at. Along the head's own trajectory the module also records, per step,
+hands the refinement to the exact denoiser; ``exact>s/head<=s`` the reverse. How to read them: a split that
+*ends* with the exact denoiser says which mode each trajectory was heading for (its mode weights), not how close
+it got -- at a small level the empirical-exact posterior over the bank is sharp and moves any state onto its
+nearest bank sample, a true sample, so its precision and coverage are the floor's whatever the state was; a split
+that ends with the head says what the head's own low levels cost from good states. Along the head's own trajectory the module also records, per step,
 how far its clean estimate is from the exact one *at the same state* (``on_trajectory_gap``), the
 sampler-side counterpart of ``diagnose``'s on-distribution gap, and for the flat rotation states how far each
 state lies from the valid poses (``off_manifold_over_s``, against the same number for training states). For
