@@ -74,6 +74,9 @@ class EpisodeOutcome:
     state_sha: str  # digest of the final simulator state
     video: str | None = None
     timing: dict[str, float] = field(default_factory=dict)
+    # each of the task's BDDL goal predicates -> whether it holds in the final state (success = all of them):
+    # how far a failed episode got, e.g. one of the two objects of a "put both" task in the basket
+    goals: dict[str, bool] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -155,6 +158,12 @@ class TaskEnv:
 
     def sim_state(self) -> np.ndarray:
         return np.asarray(self.env.get_sim_state(), dtype=np.float64)
+
+    def goal_predicates(self) -> dict[str, bool]:
+        """Each goal predicate of the task's BDDL file (``"in alphabet_soup_1 basket_1_contain_region"``) ->
+        whether it holds now, evaluated by LIBERO's own predicate code (its success is their conjunction)."""
+        domain = self.env.env
+        return {" ".join(g): bool(domain._eval_predicate(g)) for g in domain.parsed_problem["goal_state"]}
 
     def close(self) -> None:
         env, self.env = getattr(self, "env", None), None
@@ -279,4 +288,5 @@ def _policy_loop(
         state_sha=state_sha,
         video=video,
         timing={"step_s": step_time, "policy_wait_s": policy_wait},
+        goals=env.goal_predicates(),
     )

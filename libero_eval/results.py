@@ -41,6 +41,7 @@ FIELD_TYPES: dict[str, tuple[tuple[type, ...], bool, str]] = {
     "actions_sha": ((str,), True, "a string or null"),
     "state_sha": ((str,), True, "a string or null"),
     "policy_fingerprint": ((str,), True, "a string or null"),
+    "goals": ((dict,), True, "an object (goal predicate -> true/false) or null"),
 }
 
 

@@ -46,6 +46,7 @@ def test_a_scripted_episode_succeeds_without_rendering_a_frame():
     finally:
         env.close()
     assert out.success and 50 < out.steps < 280
+    assert out.goals == {"in alphabet_soup_1 basket_1_contain_region": True}   # LIBERO's predicate, as success
     phases = policy.phases((0, SUITE, TASK, 0))
     assert phases[:4] == ["descend", "close", "lift", "transport"]
     state = requests[-1].privileged

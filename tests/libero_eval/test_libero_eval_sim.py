@@ -77,6 +77,9 @@ def test_skipping_unused_renders_changes_nothing_the_policy_sees(env0):
         np.testing.assert_array_equal(a.proprio, b.proprio)
         assert a.noise_seed == b.noise_seed
     assert (fast.actions_sha, fast.state_sha, fast.steps) == (full.actions_sha, full.state_sha, 17)
+    # "put both the alphabet soup and the tomato sauce in the basket": two goal predicates, neither met yet
+    assert len(fast.goals) == 2 and not any(fast.goals.values())
+    assert all(k.startswith("in ") and k.endswith("basket_1_contain_region") for k in fast.goals)
 
 
 def test_observation_pipeline_and_gripper_in_the_simulator(env0):
