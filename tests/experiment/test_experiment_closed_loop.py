@@ -33,6 +33,9 @@ def test_the_document_holds_the_primary_table_the_report_and_the_cost(tmp_path):
         task, head, seed = ev.name.split("-")
         ev.out_dir.mkdir(parents=True)
         recs = records(ev.name, head, int(seed[4:]), int(task[1:]), rate[head] - int(seed[4:]) % 2)
+        if ev.name != "t1-lie-seed2":   # one cell recorded before the records carried the goal predicates
+            for r in recs:
+                r["goals"] = {"in a basket": True, "in b basket": r["success"]}
         (ev.out_dir / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
     (plan.output_dir / SECONDS_FILE).write_text(json.dumps({j.name: {"seconds": 360.0, "threads": 1}
                                                             for j in plan.train_jobs}))
@@ -47,6 +50,9 @@ def test_the_document_holds_the_primary_table_the_report_and_the_cost(tmp_path):
     assert f"* evaluation: {18 * 10 * 12.5 / 3600:.2f} CPU-hours" in text
     assert "| t0-lie-seed1 | lie | 1 | 10 | 70.00 |" in text  # every head x seed x task is in the table
     assert "summary.png" in text
+    assert "## How far the episodes got" in text
+    assert "| t0-lie-seed1 | lie | 10 (10) | 0 / 3 / 7 | a 100%, b 70% |" in text
+    assert "(not counted): t1-lie-seed2" in text
 
 
 def test_holm_adjusts_the_bootstrap_p_values_together():

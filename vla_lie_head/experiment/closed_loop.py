@@ -254,6 +254,32 @@ def condition_text(train_config: str, head: str) -> str:
     return f"condition (b), the {backbone.name} VLA backbone on the rendered frames"
 
 
+def goal_lines(plan: ExperimentPlan) -> list[str]:
+    """How far each cell's episodes got: the task's goal predicates met at the end (``libero_eval.goal_progress``);
+    cells whose records were written before the records carried them are named, not counted as zero."""
+    from libero_eval.goal_progress import goal_progress, markdown
+    from libero_eval.results import read_records
+
+    progress, without = {}, []
+    for name, path in plan.grid.items():
+        p = goal_progress(read_records(path)).get(name) if path.is_file() else None
+        if p is not None and p["with_goals"]:
+            progress[name] = p
+        elif path.is_file():
+            without.append(name)
+    if not progress and not without:
+        return []
+    lines = ["## How far the episodes got (goal predicates met at the end)", "",
+             "Each of the task's BDDL goal predicates (e.g. one object in the basket), evaluated by LIBERO's own code "
+             "on the final state of every episode; success is their conjunction.", ""]
+    if progress:
+        lines += [markdown(progress), ""]
+    if without:
+        lines += [f"* recorded before episode records carried the goal predicates (not counted): {', '.join(without)}",
+                  ""]
+    return lines
+
+
 def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
     """``docs/results_libero.md``: what ran, with which settings, what it cost, and the harness's report."""
     cfg = plan.config
@@ -285,7 +311,8 @@ def write_closed_loop_doc(plan: ExperimentPlan) -> Path:
              f"* sampler seeding in the simulator: {cl.noise_seeding} (`libero_eval.protocol.NOISE_SEEDINGS`: 'chunk', "
              "a fresh noise seed per chunk; 'episode', one per episode)", *grid_lines(plan, missing), "",
              "## Cost (measured)", "", *cost_lines(plan), "", *training_lines(plan),
-             *primary_lines(summary, complete=not missing, exploratory=cl.exploratory), *figures, "", body,
+             *primary_lines(summary, complete=not missing, exploratory=cl.exploratory), *figures, "",
+             *goal_lines(plan), body,
              "", "## Settings", "", "```json", json.dumps(to_dict(cl), indent=2), "```", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))
