@@ -2,12 +2,14 @@
 
 Why: ``rotmat9`` (12 numbers for 6 DOF) and ``rot6d`` (9 for 6) noise their rotation in directions that leave
 SO(3). The deterministic sampler carries each step's clean estimate into the next state
-(``x_next = x0_hat + s_next z_hat``), so whatever part of ``x0_hat`` lies off the manifold is kept, step after
-step, and the state drifts to places no training batch held (``study/hybrid.py`` measured it on ``delta``).
-Projecting ``x0_hat`` to the nearest valid pose at every step -- the projection the last step already applies
-(SVD / Gram-Schmidt) -- is the manifold analogue of clipping the clean estimate to the data range in image
-diffusion (DDIM with ``clip_sample``: the clean estimate is clipped, the predicted noise kept). For a 6-D state
-(``euclidean``, ``lie``, ``so3xr3``) every state is a valid pose and there is nothing to project.
+(``x_next = x0_hat + s_next z_hat``), so whatever part of ``x0_hat`` lies off the manifold could be kept step
+after step and drive the state where no training batch was. That was the hypothesis this wrapper tests
+(``study/hybrid.py``'s projected variants); on ``delta`` it was refuted -- the trajectories stay as close to SO(3)
+as training states, and projecting changes no head's coverage (``results/study_adaln/diagnose/README.md``), so no
+head setting uses it. Projecting ``x0_hat`` to the nearest valid pose at every step -- the projection the last
+step already applies (SVD / Gram-Schmidt) -- is the manifold analogue of clipping the clean estimate to the data
+range in image diffusion (DDIM with ``clip_sample``: the clean estimate is clipped, the predicted noise kept). For a
+6-D state (``euclidean``, ``lie``, ``so3xr3``) every state is a valid pose and there is nothing to project.
 """
 
 from __future__ import annotations

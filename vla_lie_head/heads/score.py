@@ -376,19 +376,22 @@ class ScoreMatchingHead(ActionHead):
         sampler = sampler or self.cfg.sampler
         if sampler not in SAMPLERS:
             raise ValueError(f"{self.name} head: unknown sampler {sampler!r}; expected one of {sorted(SAMPLERS)}")
-        prior = {}
-        if self.cfg.prior == "data":  # prior_std in units of the noise: std / n
-            n = self.twist_std if self.cfg.sigma_in_data_std else torch.ones_like(self.twist_std)
-            prior = {"prior_mean": self.twist_mean, "prior_std": self.twist_std / n}
-        elif self.cfg.prior == "marginal":
-            prior = {"prior_bank": self.prior_bank}
         cond = self.encode(features)  # once per chunk, reused by all K steps
         batch = features.shape[0]
         return SAMPLERS[sampler](
             self.noise_geometry, self.schedule, lambda x, t: self.denoise(cond, x, t),
             (batch, self.chunk_size, self.state_dim), num_steps=k, generator=generator, device=features.device,
-            return_trajectory=return_trajectory, **prior,
+            return_trajectory=return_trajectory, **self.sampler_prior(),
         )
+
+    def sampler_prior(self) -> dict[str, torch.Tensor]:
+        """The sampler's keyword arguments for this head's prior (none for ``standard``)."""
+        if self.cfg.prior == "data":  # prior_std in units of the noise: std / n
+            n = self.twist_std if self.cfg.sigma_in_data_std else torch.ones_like(self.twist_std)
+            return {"prior_mean": self.twist_mean, "prior_std": self.twist_std / n}
+        if self.cfg.prior == "marginal":
+            return {"prior_bank": self.prior_bank}
+        return {}
 
     sample_twists = sample_states  # the name before the state geometries (a twist is a 6-D state)
 

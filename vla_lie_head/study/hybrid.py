@@ -10,8 +10,9 @@ hands the refinement to the exact denoiser; ``exact>s/head<=s`` the reverse. How
 *ends* with the exact denoiser says which mode each trajectory was heading for (its mode weights), not how close
 it got -- at a small level the empirical-exact posterior over the bank is sharp and moves any state onto its
 nearest bank sample, a true sample, so its precision and coverage are the floor's whatever the state was; a split
-that ends with the head says what the head's own low levels cost from good states. Along the head's own trajectory the module also records, per step,
-how far its clean estimate is from the exact one *at the same state* (``on_trajectory_gap``), the
+that ends with the head says what the head's own low levels cost from good states. Along the head's own
+trajectory the module also records, per step, how far its clean estimate is from the exact one *at the same
+state* (``on_trajectory_gap``), the
 sampler-side counterpart of ``diagnose``'s on-distribution gap, and for the flat rotation states how far each
 state lies from the valid poses (``off_manifold_over_s``, against the same number for training states). For
 those states two more variants run the head and the exact denoiser with every step's clean estimate projected
@@ -129,7 +130,7 @@ def hybrid_study(policy, task: StudyTask, eval_cfg: EvalConfig, switches: tuple[
         with torch.no_grad():
             x0, _ = sample(geometry, head.schedule, denoise, (n * m, head.chunk_size, head.state_dim),
                            num_steps=eval_cfg.num_inference_steps, generator=torch.Generator().manual_seed(seed),
-                           prior_bank=head.prior_bank)
+                           **head.sampler_prior())
         pose = state_to_target(head.geometry, x0.double(), head.cfg.target).numpy()
         chunk = np.concatenate([pose, np.ones(pose.shape[:-1] + (1,))], -1).reshape(n, m, head.chunk_size, 7)
         metrics = sample_metrics(task, test, chunk)
