@@ -16,6 +16,7 @@ from typing import Any, Generator
 import numpy as np
 
 from vla_lie_head.processor import upright
+from vla_lie_head.utils.camera_sensors import set_camera_rendering
 
 from .headless import prepare_process
 from .protocol import (
@@ -118,17 +119,7 @@ class TaskEnv:
         image; the observables themselves stay enabled, so robosuite samples them at exactly the same
         sub-steps and the frames the policy sees are bit-identical (checked by the tests).
         """
-        observables = getattr(getattr(self.env, "env", None), "_observables", None)
-        if not isinstance(observables, dict) or not all(k in observables for k in CAMERA_KEYS):
-            return False
-        for name in CAMERA_KEYS:
-            obs = observables[name]
-            if not hasattr(obs, "_sensor"):
-                return False
-            current = obs._sensor
-            real = current.real if isinstance(current, _StaleImage) else current
-            obs._sensor = real if on else _StaleImage(name, real)
-        return True
+        return set_camera_rendering(getattr(self.env, "env", None), on)
 
     def reset_to(self, trial: int, seed: int) -> dict[str, np.ndarray]:
         """Seed, reset and load initial state ``trial`` (trial i uses init state i, as OFT)."""
@@ -169,19 +160,6 @@ class TaskEnv:
         env, self.env = getattr(self, "env", None), None
         if env is not None:
             env.close()
-
-
-class _StaleImage:
-    """A camera sensor stub: the last rendered image from robosuite's observation cache, no rendering."""
-
-    def __init__(self, name: str, real: Any):
-        self.name, self.real = name, real
-        self.__modality__ = getattr(real, "__modality__", "image")
-
-    def __call__(self, obs_cache: dict[str, Any]) -> np.ndarray:
-        if self.name in obs_cache:
-            return obs_cache[self.name]
-        return self.real(obs_cache)
 
 
 def _frame(obs: dict[str, np.ndarray]) -> np.ndarray:

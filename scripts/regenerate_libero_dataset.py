@@ -24,11 +24,14 @@ def main() -> None:
     p.add_argument("--resolution", type=int, default=256)
     p.add_argument("--tasks", type=int, nargs="*", default=None, help="task ids (default: all)")
     p.add_argument("--keep-failed", action="store_true", help="also write demos whose replay fails")
+    p.add_argument("--no-cameras", action="store_true",
+                   help="render and write no camera frames (a state-only policy's data; ~6x faster)")
     a = p.parse_args()
     configure_headless()
     logging.basicConfig(level=logging.INFO, format="%(message)s", force=True)  # robosuite set up the root logger first
     s = regenerate_suite(a.suite, a.raw_dir, a.target_dir,
-                         RegenerateConfig(resolution=a.resolution, keep_failed=a.keep_failed), a.tasks)
+                         RegenerateConfig(resolution=a.resolution, keep_failed=a.keep_failed,
+                                          cameras=not a.no_cameras), a.tasks)
     print(f"{s['kept']}/{s['demos']} demos kept, {s['noops']} no-op actions dropped -> {a.target_dir}")
 
 

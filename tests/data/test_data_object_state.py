@@ -85,7 +85,8 @@ def test_unknown_objects_and_a_broken_model_are_named():
         poses_from_privileged(live[0], ["butter_1"])
 
 
-def write_state_file(path, T: int = 12, demos: int = 3, model_file: str | None = SCENE_XML) -> None:
+def write_state_file(path, T: int = 12, demos: int = 3, model_file: str | None = SCENE_XML,
+                     images: bool = True) -> None:
     rng = np.random.default_rng(1)
     with h5py.File(path, "w") as f:
         data = f.create_group("data")
@@ -96,7 +97,7 @@ def write_state_file(path, T: int = 12, demos: int = 3, model_file: str | None =
                               gripper_states=rng.normal(size=(T, 2)) * 0.01, joint_states=rng.normal(size=(T, 7)),
                               states=states, robot_states=rng.normal(size=(T, 9)),
                               attrs={} if model_file is None else {"model_file": model_file})
-            write_demo(data, f"demo_{i}", demo, "regenerated")
+            write_demo(data, f"demo_{i}", demo, "regenerated", images=images)
 
 
 FILE = "LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_cream_cheese_in_the_basket_demo.hdf5"
@@ -119,6 +120,28 @@ def test_a_state_dataset_appends_object_poses_and_reads_no_frames(tmp_path):
         np.testing.assert_allclose(rec.proprio[:, :6], g["obs/ee_states"][()], atol=1e-6)
     images, _, _ = build_datasets(LiberoDataConfig(data_dir=str(tmp_path), chunk_size=4, image_size=8))
     assert images.records[0].proprio.shape[1] == 8 and "images" in images[0]  # the VLA's input is unchanged
+
+
+def test_a_state_dataset_trains_on_files_regenerated_without_cameras_and_the_vla_refuses_them(tmp_path):
+    """``regenerate_libero_dataset.py --no-cameras`` writes no frames: the privileged-state reader takes the
+    file as it is (same poses and proprio as the file with frames), a reader of frames names the missing key."""
+    for sub in ("frames", "none"):
+        (tmp_path / sub).mkdir()
+    write_state_file(tmp_path / "frames" / FILE)
+    write_state_file(tmp_path / "none" / FILE, images=False)
+    with h5py.File(tmp_path / "none" / FILE) as f:
+        assert "agentview_rgb" not in f["data/demo_0/obs"] and "eye_in_hand_rgb" not in f["data/demo_0/obs"]
+    cfg = dict(observation="state", chunk_size=4, val_fraction=0.0)
+    with_frames, _, stats_f = build_datasets(LiberoDataConfig(data_dir=str(tmp_path / "frames"), **cfg))
+    without, _, stats_n = build_datasets(LiberoDataConfig(data_dir=str(tmp_path / "none"), **cfg))
+    assert without.records[0].image_shapes == () and with_frames.records[0].image_shapes == ((8, 8), (8, 8))
+    for a, b in zip(with_frames.records, without.records):
+        np.testing.assert_array_equal(a.proprio, b.proprio)
+        np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(stats_f.proprio.mean, stats_n.proprio.mean)
+    assert "images" not in without[0]
+    with pytest.raises(DataError, match=r"data/demo_0/obs/agentview_rgb: missing"):
+        build_datasets(LiberoDataConfig(data_dir=str(tmp_path / "none"), chunk_size=4, image_size=8))
 
 
 def test_a_demo_without_its_model_xml_is_refused_by_name(tmp_path):

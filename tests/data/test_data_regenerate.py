@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from vla_lie_head.data import scan_file
+from vla_lie_head.data import DataError, scan_file
 from vla_lie_head.data.noops import is_noop, keep_mask
 from vla_lie_head.data.regenerate import RegenerateConfig, regenerate_file
 from vla_lie_head.data.writer import write_demo
@@ -117,6 +117,40 @@ def test_a_raw_layout_file_has_no_images_and_the_replay_renders_them(tmp_path):
         assert fh["data/demo_0/obs/eye_in_hand_rgb"].shape == (3, 8, 8, 3)
 
 
+def test_regenerating_without_cameras_writes_every_array_but_the_frames(tmp_path):
+    src = _raw_file(tmp_path, [[Z_OPEN, MOVE, MOVE, Z_CLOSE, MOVE]])
+    kw = dict(quat2axisangle=lambda q: np.zeros(3))
+    regenerate_file(src, tmp_path / "frames" / src.name, FakeEnv(0.5), RegenerateConfig(wait_steps=2), **kw)
+    regenerate_file(src, tmp_path / "none" / src.name, FakeEnv(0.5), RegenerateConfig(wait_steps=2, cameras=False),
+                    **kw)
+    with h5py.File(tmp_path / "frames" / src.name) as a, h5py.File(tmp_path / "none" / src.name) as b:
+        ga, gb = a["data/demo_0"], b["data/demo_0"]
+        assert set(ga["obs"]) - set(gb["obs"]) == {"agentview_rgb", "eye_in_hand_rgb"}
+        for key in ("actions", "states", "robot_states", "dones", *(f"obs/{k}" for k in gb["obs"])):
+            np.testing.assert_array_equal(ga[key][()], gb[key][()])
+        assert set(ga.attrs) == set(gb.attrs)
+        for k in ga.attrs:
+            np.testing.assert_array_equal(ga.attrs[k], gb.attrs[k])
+    with pytest.raises(DataError, match=r"none/KITCHEN_SCENE1_do_it_demo.hdf5: data/demo_0/obs/agentview_rgb: missing"):
+        scan_file(tmp_path / "none" / src.name)
+    assert scan_file(tmp_path / "none" / src.name, images=False)[0][0].image_shapes == ()
+    d, _ = make_demo(T=2, size=8)
+    with h5py.File(tmp_path / "r.hdf5", "w") as fh, pytest.raises(ValueError, match="regenerated layout only"):
+        write_demo(fh.create_group("data"), "demo_0", d, "released", images=False)
+
+
+def test_a_summary_from_before_the_cameras_field_reads_as_rendered(tmp_path):
+    """Directories regenerated before ``cameras`` existed hold summaries without it: they were rendered."""
+    from vla_lie_head.data.regenerate import merge_metainfo
+
+    meta, cfg = tmp_path / "libero_10_metainfo.json", RegenerateConfig(resolution=128)
+    old = {k: v for k, v in cfg.__dict__.items() if k != "cameras"}
+    meta.write_text(json.dumps({"suite": "libero_10", "config": old, "files": [_report("a_demo.hdf5", 2)]}))
+    assert merge_metainfo(meta, "libero_10", cfg, [_report("b_demo.hdf5", 1)])["kept"] == 3
+    with pytest.raises(ValueError, match="another --target-dir"):
+        merge_metainfo(meta, "libero_10", RegenerateConfig(resolution=128, cameras=False), [_report("c_demo.hdf5", 1)])
+
+
 @pytest.mark.sim
 def test_regenerate_one_short_libero_10_demo_in_the_simulator(tmp_path):
     from vla_lie_head.data.regenerate import configure_headless, make_libero_env
@@ -139,8 +173,15 @@ def test_regenerate_one_short_libero_10_demo_in_the_simulator(tmp_path):
     env = make_libero_env(task, res)
     try:
         report = regenerate_file(src, tmp_path / "out" / src.name, env, RegenerateConfig(resolution=res, keep_failed=True))
+        # without cameras (stubbed sensors, nothing rendered): every array but the frames bit-identical
+        regenerate_file(src, tmp_path / "blind" / src.name, env,
+                        RegenerateConfig(resolution=res, keep_failed=True, cameras=False))
     finally:
         env.close()
+    with h5py.File(tmp_path / "out" / src.name) as a, h5py.File(tmp_path / "blind" / src.name) as b:
+        assert set(a["data/demo_0/obs"]) - set(b["data/demo_0/obs"]) == {"agentview_rgb", "eye_in_hand_rgb"}
+        for key in ("actions", "states", "robot_states", *(f"obs/{k}" for k in b["data/demo_0/obs"])):
+            np.testing.assert_array_equal(a["data/demo_0"][key][()], b["data/demo_0"][key][()])
     assert report["demos"]["demo_0"]["noops"] == 4 and report["demos"]["demo_0"]["steps"] == 4
     assert report["demos"]["demo_0"]["success"] is False         # a few random steps do not solve the task
     rec = scan_file(tmp_path / "out" / src.name)[0][0]

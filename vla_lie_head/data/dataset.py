@@ -274,7 +274,7 @@ def build_datasets(cfg: LiberoDataConfig) -> tuple[LiberoDataset, LiberoDataset 
     """
     files = find_hdf5_files(cfg.data_dir)
     records = scan_files(files, skip_bad_demos=cfg.skip_bad_demos, released_pairing=cfg.released_pairing,
-                         object_poses=cfg.object_poses)
+                         object_poses=cfg.object_poses, images=not cfg.object_poses)
     name = cfg.dataset_name or Path(files[0]).resolve().parent.name
     options = {"observation": cfg.observation} if cfg.object_poses else {}  # the images key stays as it was
     stats, cached = load_or_compute_statistics(records, files, name, cfg.stats_dir,

@@ -8,6 +8,8 @@ Replays each demo in the simulator, as OFT's ``regenerate_libero_dataset.py`` do
 * every original action is replayed unless it is a no-op (:mod:`.noops`); the observation *before* each
   kept action is recorded (images, ee pos + axis-angle, gripper and joint positions, sim state);
   the first step records the original ``states[0]`` and ``robot_states[0]``, as OFT does;
+* ``cameras=False`` (for a policy that reads no frame): the camera sensors are stubbed, nothing is rendered
+  or written but the frames (states, actions and proprio bit-identical to a rendered replay's; ~6x faster);
 * only demos whose replay ends in success (``done``) are written, under their original key;
 * like OFT's, the output's ``data`` group has no attributes (no ``problem_info``): readers take the
   instruction from the file name, which is ``task.language``.
@@ -32,6 +34,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vla_lie_head.utils.atomic import update_json_file
+from vla_lie_head.utils.camera_sensors import set_camera_rendering
 from vla_lie_head.utils.rendering import configure_headless_rendering
 
 from .noops import NOOP_THRESHOLD, is_noop
@@ -49,6 +52,7 @@ class RegenerateConfig:
     keep_failed: bool = False        # OFT drops demos whose replay fails; True keeps them (debugging, tests)
     noop_threshold: float = NOOP_THRESHOLD
     env_seed: int = 0
+    cameras: bool = True             # False: no frames rendered or written (a state-only policy's data)
 
 
 configure_headless = configure_headless_rendering  # before robosuite is imported
@@ -67,6 +71,8 @@ def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.
                 ) -> tuple[DemoArrays, bool, int]:
     """Replay one demo; ``(arrays, success, number of no-ops dropped)``."""
     env.reset()
+    if not cfg.cameras:  # after the reset, which rebuilds the sensors; frames are never written either way
+        set_camera_rendering(getattr(env, "env", None), False)
     obs = env.set_init_state(states[0])
     done = False
     for _ in range(cfg.wait_steps):
@@ -90,14 +96,15 @@ def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.
         rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
         rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
         rec["ee"].append(np.concatenate([obs["robot0_eef_pos"], quat2axisangle(obs["robot0_eef_quat"])]))
-        rec["agent"].append(np.asarray(obs["agentview_image"], dtype=np.uint8))
-        rec["wrist"].append(np.asarray(obs["robot0_eye_in_hand_image"], dtype=np.uint8))
+        if cfg.cameras:
+            rec["agent"].append(np.asarray(obs["agentview_image"], dtype=np.uint8))
+            rec["wrist"].append(np.asarray(obs["robot0_eye_in_hand_image"], dtype=np.uint8))
         obs, _, done, _ = env.step(action.tolist())
     if not rec["actions"]:
         raise ValueError("replay_demo: every action is a no-op; nothing to record")
     arrays = DemoArrays(
-        actions=np.stack(rec["actions"]), agentview_rgb=np.stack(rec["agent"]),
-        eye_in_hand_rgb=np.stack(rec["wrist"]), ee_states=np.stack(rec["ee"]),
+        actions=np.stack(rec["actions"]), agentview_rgb=np.stack(rec["agent"]) if cfg.cameras else None,
+        eye_in_hand_rgb=np.stack(rec["wrist"]) if cfg.cameras else None, ee_states=np.stack(rec["ee"]),
         gripper_states=np.stack(rec["grip"]), joint_states=np.stack(rec["joints"]),
         states=np.stack(rec["states"]), robot_states=np.stack(rec["robot_states"]),
     )
@@ -147,7 +154,7 @@ def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig
     with h5py.File(tmp, "w") as fout:
         out = fout.create_group("data")  # no attributes, as OFT's regenerated files
         for key, arrays in kept:
-            write_demo(out, key, arrays, "regenerated")
+            write_demo(out, key, arrays, "regenerated", images=cfg.cameras)
     tmp.replace(dst)
     report["output"] = str(dst)
     return report
@@ -214,7 +221,8 @@ def _check_same_config(metainfo: Path, suite: str, cfg: RegenerateConfig) -> dic
 def _check_summary(metainfo: Path, old: dict | None, suite: str, cfg: RegenerateConfig) -> dict | None:
     if old is None:
         return None
-    theirs = (old.get("suite"), old.get("config"))
+    # a summary written before a config field existed holds that field's default
+    theirs = (old.get("suite"), {**RegenerateConfig().__dict__, **(old.get("config") or {})})
     ours = (suite, json.loads(json.dumps(cfg.__dict__)))
     if theirs != ours:
         raise ValueError(f"{metainfo}: this directory holds files regenerated as suite/config {theirs}; this run "

@@ -67,7 +67,7 @@ class DemoRecord:
     layout: str                      # "released" | "regenerated"
     actions: np.ndarray              # (T, 7) float32, raw
     proprio: np.ndarray              # (T, 8) float32: ee_states (6) + gripper_states (2) [+ object poses]
-    image_shapes: tuple[tuple[int, int], tuple[int, int]]   # (H, W) of agentview, wrist
+    image_shapes: tuple[tuple[int, int], ...]   # (H, W) of agentview, wrist; () for a file without frames
     objects: tuple[str, ...] = ()    # objects whose poses follow the proprio (object_state.py), in order
 
     @property
@@ -166,8 +166,12 @@ def _check_array(path: Path, demo: str, key: str, x: np.ndarray, T: int, dim: in
     return x
 
 
-def validate_demo(path: Path, demo: str, grp: h5py.Group) -> tuple[np.ndarray, np.ndarray, tuple]:
-    """Check one demo against the schema; return ``(actions, proprio, image_shapes)``."""
+def validate_demo(path: Path, demo: str, grp: h5py.Group,
+                  images: bool = True) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """Check one demo against the schema; return ``(actions, proprio, image_shapes)``.
+
+    ``images=False`` (a reader that uses no frame): the camera datasets may be absent (a regeneration
+    ``--no-cameras``); present, they are checked as always. ``image_shapes`` is then ``()``."""
     actions = np.asarray(_dataset(path, demo, grp, "actions")[()], dtype=np.float64)
     if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or actions.shape[0] == 0:
         raise DataError(f"{path}: data/{demo}/actions: shape {actions.shape}, expected (T>0, {ACTION_DIM})")
@@ -184,6 +188,8 @@ def validate_demo(path: Path, demo: str, grp: h5py.Group) -> tuple[np.ndarray, n
                       np.asarray(_dataset(path, demo, grp, GRIPPER_STATES_KEY)[()], np.float64), T, GRIPPER_DIM)
     shapes = []
     for key in IMAGE_KEYS:
+        if not images and key not in grp:
+            continue
         ds = _dataset(path, demo, grp, key)
         if ds.ndim != 4 or ds.shape[0] != T or ds.shape[3] != 3 or min(ds.shape[1:3]) < 1:
             raise DataError(f"{path}: data/{demo}/{key}: shape {ds.shape}, expected ({T}, H, W, 3)")
@@ -191,7 +197,7 @@ def validate_demo(path: Path, demo: str, grp: h5py.Group) -> tuple[np.ndarray, n
             raise DataError(f"{path}: data/{demo}/{key}: dtype {ds.dtype}, expected uint8")
         shapes.append((int(ds.shape[1]), int(ds.shape[2])))
     proprio = np.concatenate([ee, gr], axis=1)
-    return actions.astype(np.float32), proprio.astype(np.float32), tuple(shapes)
+    return actions.astype(np.float32), proprio.astype(np.float32), tuple(shapes) if len(shapes) == 2 else ()
 
 
 def demo_keys(path: Path, data: h5py.Group) -> list[str]:
@@ -246,13 +252,15 @@ def with_object_poses(path: Path, demo: str, grp: h5py.Group, proprio: np.ndarra
 
 
 def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
-              released_pairing: str = "as_stored", object_poses: bool = False) -> tuple[list[DemoRecord], int]:
+              released_pairing: str = "as_stored", object_poses: bool = False,
+              images: bool = True) -> tuple[list[DemoRecord], int]:
     """Validate every demo of one file; ``(records, number_skipped)``. Bad demos raise unless skipped.
 
     ``released_pairing`` (released layout only): ``as_stored`` reads rows as they are, ``shift`` pairs each
     observation with the next row's action, ``refuse`` raises (see the module docstring).
     ``object_poses``: append every free object's pose to the proprio (the privileged-state condition); every
     demo of the file must have the same objects.
+    ``images``: the camera frames must be there (False: a state-only reader; see :func:`validate_demo`).
     """
     if released_pairing not in RELEASED_PAIRINGS:
         raise ValueError(f"released_pairing {released_pairing!r}: expected one of {RELEASED_PAIRINGS}")
@@ -278,7 +286,7 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
             log.warning("%s: data/ holds no demo_<i> groups; file skipped", path)
         for demo in keys:
             try:
-                actions, proprio, shapes = validate_demo(path, demo, data[demo])
+                actions, proprio, shapes = validate_demo(path, demo, data[demo], images)
                 if object_poses:
                     proprio, objects = with_object_poses(path, demo, data[demo], proprio, objects)
                 if layout == "released":
@@ -295,12 +303,13 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
 
 
 def scan_files(files: Iterable[Path], skip_bad_demos: bool = False,
-               released_pairing: str = "as_stored", object_poses: bool = False) -> list[DemoRecord]:
+               released_pairing: str = "as_stored", object_poses: bool = False,
+               images: bool = True) -> list[DemoRecord]:
     """Scan several files; logs the total number of skipped demos. With ``object_poses`` every file must
     have the same objects (one policy input layout)."""
     records, skipped = [], 0
     for f in files:
-        r, s = scan_file(f, skip_bad_demos, released_pairing, object_poses)
+        r, s = scan_file(f, skip_bad_demos, released_pairing, object_poses, images)
         if object_poses and records and r and r[0].objects != records[0].objects:
             raise DataError(f"{f}: objects {list(r[0].objects)} differ from {records[0].file}'s "
                             f"{list(records[0].objects)}; one privileged-state policy takes one scene's objects")

@@ -49,10 +49,17 @@ def check_layout(layout: str, allowed: tuple[str, ...] = LAYOUTS) -> str:
 
 
 def write_demo(data: h5py.Group, key: str, demo: DemoArrays, layout: str,
-               compression: str | None = None) -> h5py.Group:
-    """Create ``data/<key>`` with the LIBERO datasets (images chunked per frame; none in the raw layout)."""
+               compression: str | None = None, images: bool = True) -> h5py.Group:
+    """Create ``data/<key>`` with the LIBERO datasets (images chunked per frame; none in the raw layout).
+
+    ``images=False``: a regenerated demo without camera frames (``RegenerateConfig.cameras``), for a
+    policy that reads none (the privileged-state condition); readers that need frames refuse it by name.
+    """
     check_layout(layout, WRITE_LAYOUTS)
-    if layout != "raw":
+    if not images and layout != "regenerated":
+        raise ValueError(f"write_demo({key!r}): images=False is for the regenerated layout only, not {layout!r}")
+    images = images and layout != "raw"
+    if images:
         for name in ("agentview_rgb", "eye_in_hand_rgb"):
             if getattr(demo, name) is None:
                 raise ValueError(f"write_demo({key!r}): DemoArrays.{name} is None; the {layout} layout stores images")
@@ -65,7 +72,7 @@ def write_demo(data: h5py.Group, key: str, demo: DemoArrays, layout: str,
     obs.create_dataset("ee_states", data=ee)
     obs.create_dataset("ee_pos", data=ee[:, :3])
     obs.create_dataset("ee_ori", data=ee[:, 3:])
-    if layout != "raw":
+    if images:
         for name in ("agentview_rgb", "eye_in_hand_rgb"):
             img = np.asarray(getattr(demo, name), dtype=np.uint8)
             img_kw: dict[str, Any] = {"compression": compression, "chunks": (1, *img.shape[1:])} if compression else {}
