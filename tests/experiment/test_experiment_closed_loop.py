@@ -169,6 +169,20 @@ def test_the_second_grid_differs_from_the_first_only_in_its_declared_budget():
                                   ["optim.max_steps=16000", "optim.num_steps_before_decay=12000"])
 
 
+def test_the_third_grid_differs_from_the_second_only_in_its_declared_demos():
+    """v3 (configs/experiment_libero_closed_loop_v3.yaml) is v2 trained on 200 demos per task instead of 50:
+    the same tasks, heads, seeds, budget, trials and comparisons; its own data, name, outputs and document."""
+    from vla_lie_head.utils.config import to_dict
+
+    v2 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v2.yaml"))
+    v3 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v3.yaml"))
+    assert (v2["closed_loop"].pop("data_dir"), v3["closed_loop"].pop("data_dir")) == (
+        "data/libero_scripted/regenerated", "data/libero_scripted_200/regenerated")
+    for key in ("name", "docs_path"):
+        assert v2.pop(key) != v3.pop(key)
+    assert v2 == v3
+
+
 def assert_differs_only_in_budget(first: str, second: str, overrides: list[str]) -> None:
     """``configs/<second>`` is ``configs/<first>`` with ``overrides`` as its training overrides, its own name and
     document, and nothing else changed."""
