@@ -25,7 +25,7 @@ def main() -> None:
     p.add_argument("--tasks", type=int, nargs="*", default=None, help="task ids (default: all)")
     p.add_argument("--keep-failed", action="store_true", help="also write demos whose replay fails")
     p.add_argument("--no-cameras", action="store_true",
-                   help="render and write no camera frames (a state-only policy's data; ~6x faster)")
+                   help="render and write no camera frames (a state-only policy's data; ~7x faster on a CPU)")
     a = p.parse_args()
     configure_headless()
     logging.basicConfig(level=logging.INFO, format="%(message)s", force=True)  # robosuite set up the root logger first

@@ -9,7 +9,7 @@ Replays each demo in the simulator, as OFT's ``regenerate_libero_dataset.py`` do
   kept action is recorded (images, ee pos + axis-angle, gripper and joint positions, sim state);
   the first step records the original ``states[0]`` and ``robot_states[0]``, as OFT does;
 * ``cameras=False`` (for a policy that reads no frame): the camera sensors are stubbed, nothing is rendered
-  or written but the frames (states, actions and proprio bit-identical to a rendered replay's; ~6x faster);
+  or written but the frames (states, actions and proprio bit-identical to a rendered replay's; ~7x faster on a CPU);
 * only demos whose replay ends in success (``done``) are written, under their original key;
 * like OFT's, the output's ``data`` group has no attributes (no ``problem_info``): readers take the
   instruction from the file name, which is ``task.language``.
