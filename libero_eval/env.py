@@ -114,11 +114,8 @@ class TaskEnv:
     def set_camera_rendering(self, on: bool) -> bool:
         """Render the cameras on the next steps (``True``) or skip it (``False``); returns whether skipping works.
 
-        Rendering, not physics, is what a step costs (about 7x). Inside an open-loop chunk only the
-        last observation is used, so the camera *sensors* are swapped for stubs that return the last
-        image; the observables themselves stay enabled, so robosuite samples them at exactly the same
-        sub-steps and the frames the policy sees are bit-identical (checked by the tests).
-        """
+        Inside an open-loop chunk only the last observation is used; how the skip keeps every frame the policy
+        sees bit-identical: ``vla_lie_head.utils.camera_sensors`` (checked by the tests)."""
         return set_camera_rendering(getattr(self.env, "env", None), on)
 
     def reset_to(self, trial: int, seed: int) -> dict[str, np.ndarray]:
