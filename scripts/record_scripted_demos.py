@@ -30,11 +30,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="attempts per task at most (default: 2 x demos-per-task + 10)")
     p.add_argument("--record-seed", type=int, default=0, help="placements and choices of every attempt derive from it")
     p.add_argument("--workers", type=int, default=1, help="simulator processes (the output does not depend on it)")
+    p.add_argument("--execution-noise", type=float, default=0.0,
+                   help="DART: execute the expert's action plus Gaussian noise of this sigma per motion dimension "
+                        "(action units; 0.05 m, 0.5 rad per unit), keep its clean action as expert_actions "
+                        "(libero_eval/scripted/execution_noise.py); default 0: none")
+    p.add_argument("--noise-hold", type=int, default=8, help="steps each perturbation is held for (default 8)")
     p.add_argument("--out", required=True, help="directory for <task>_demo.hdf5 and scripted_metainfo.json")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
-        cfg = RecordConfig(a.suite, tuple(a.tasks), a.out, a.demos_per_task, a.max_attempts, a.record_seed, a.workers)
+        cfg = RecordConfig(a.suite, tuple(a.tasks), a.out, a.demos_per_task, a.max_attempts, a.record_seed, a.workers,
+                           a.execution_noise, a.noise_hold)
         report = record_demos(cfg)
     except (ValueError, KeyError, FileNotFoundError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -24,6 +24,7 @@ import h5py
 
 from ..suites import TaskInfo, max_steps_for, select_tasks
 from .attempt_store import AttemptStore
+from .execution_noise import ExecutionNoise
 from .plans import plan_for
 from .rollout import Attempt
 
@@ -42,8 +43,11 @@ class RecordConfig:
     max_attempts: int | None = None  # per task; None: 2 * demos_per_task + 10
     record_seed: int = 0
     workers: int = 1
+    execution_noise: float = 0.0  # DART: sigma per motion dimension, action units (execution_noise.py); 0: none
+    noise_hold: int = 8  # steps each perturbation is held for (OFT's open-loop chunk)
 
     def __post_init__(self) -> None:
+        ExecutionNoise(self.execution_noise, self.noise_hold)  # refuses a bad value by name
         for name in ("demos_per_task", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RecordConfig.{name}: expected >= 1, got {getattr(self, name)}")
@@ -55,9 +59,14 @@ class RecordConfig:
     def attempt_cap(self) -> int:
         return self.max_attempts if self.max_attempts is not None else 2 * self.demos_per_task + 10
 
+    @property
+    def noise(self) -> ExecutionNoise:
+        return ExecutionNoise(self.execution_noise, self.noise_hold)
+
 
 # The sources an attempt's result depends on (the recorder's own bookkeeping is not among them).
-EXPERT_SOURCES = ("scripted/choices.py", "scripted/motion.py", "scripted/pick_place.py", "scripted/plans.py",
+EXPERT_SOURCES = ("scripted/choices.py", "scripted/execution_noise.py", "scripted/motion.py", "scripted/pick_place.py",
+                  "scripted/plans.py",
                   "scripted/policy.py", "scripted/rollout.py", "privileged.py", "env.py")
 
 
@@ -71,8 +80,11 @@ def expert_fingerprint() -> str:
 
 def attempt_identity(task: TaskInfo, cfg: RecordConfig) -> dict[str, Any]:
     """What an attempt's result depends on (the store's ``identity.json``)."""
-    return {"suite": task.suite, "task": task.name, "task_id": task.task_id, "record_seed": cfg.record_seed,
-            "max_steps": max_steps_for(task.suite), "expert": expert_fingerprint()}
+    ident = {"suite": task.suite, "task": task.name, "task_id": task.task_id, "record_seed": cfg.record_seed,
+             "max_steps": max_steps_for(task.suite), "expert": expert_fingerprint()}
+    if cfg.noise.active:  # a noiseless recording's identity is what it was before the option existed
+        ident["execution_noise"] = {"sigma": cfg.execution_noise, "hold": cfg.noise_hold}
+    return ident
 
 
 def collect_attempts(submit: Callable[[int], Future], finished: dict[int, Attempt], want: int, cap: int,
@@ -122,7 +134,8 @@ def collect_attempts(submit: Callable[[int], Future], finished: dict[int, Attemp
 _ENV: dict[str, Any] = {}  # a worker's environment, kept while its attempts share a task
 
 
-def _run_attempt(task_d: dict[str, Any], record_seed: int, attempt: int, max_steps: int) -> Attempt:
+def _run_attempt(task_d: dict[str, Any], record_seed: int, attempt: int, max_steps: int,
+                 noise: ExecutionNoise | None = None) -> Attempt:
     from ..env import TaskEnv
     from .rollout import record_attempt
 
@@ -132,7 +145,7 @@ def _run_attempt(task_d: dict[str, Any], record_seed: int, attempt: int, max_ste
         if env is not None:
             env.close()
         env = _ENV["env"] = TaskEnv(task)
-    return record_attempt(env, record_seed, attempt, max_steps)
+    return record_attempt(env, record_seed, attempt, max_steps, noise)
 
 
 def _init_worker() -> None:
@@ -190,7 +203,7 @@ def record_task(task: TaskInfo, cfg: RecordConfig, pool: ProcessPoolExecutor | N
     max_steps = max_steps_for(task.suite)
 
     def submit(k: int) -> Future:
-        return pool.submit(_run_attempt, asdict(task), cfg.record_seed, k, max_steps)
+        return pool.submit(_run_attempt, asdict(task), cfg.record_seed, k, max_steps, cfg.noise)
 
     def on_result(a: Attempt) -> None:
         store.save(a)

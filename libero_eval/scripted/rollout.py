@@ -7,6 +7,8 @@ would leak the test set into training. Before every executed action it keeps wha
 ``create_dataset.py`` stores except the images (``ee_states``, ``gripper_states``, ``joint_states``, the
 flattened simulator ``states``, ``robot_states``); ``states[0]`` is the placement. No camera is rendered:
 a rendered step costs ~10x a blind one here (docs/anchors.md), and the regenerator renders anyway.
+With execution noise (``execution_noise``, DART) ``actions`` holds what was executed (a replay must reproduce
+the states) and ``expert_actions`` the expert's clean action at each of those states (what a policy learns).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from ..env import EpisodeSpec, TaskEnv
 from ..protocol import DUMMY_ACTION, NUM_WAIT_STEPS, derive_seed, postprocess_actions
 from .choices import draw
+from .execution_noise import ExecutionNoise
 from .plans import plan_for
 from .policy import ScriptedPolicy
 
@@ -52,7 +55,8 @@ def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
     return np.asarray(quat2axisangle(np.asarray(quat, dtype=np.float64)), dtype=np.float64)
 
 
-def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int) -> Attempt:
+def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
+                   noise: ExecutionNoise | None = None) -> Attempt:
     """Roll out attempt ``attempt`` of ``env``'s task with its drawn choices; keep the arrays of a success."""
     from vla_lie_head.data.writer import DemoArrays
 
@@ -62,10 +66,12 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int)
     policy = ScriptedPolicy(choose=lambda _key, _name: choices)
     seed = placement_seed(record_seed, task.suite, task.task_id, attempt)
     spec = EpisodeSpec(record_seed, task.suite, task.task_id, attempt, max_steps)
+    noise = noise or ExecutionNoise()
+    perturb = noise.sampler(record_seed, task.suite, task.task_id, attempt)
     t0 = time.perf_counter()
     obs, placement = env.reset_placement(seed)
     blind = env.set_camera_rendering(False)
-    rec: dict[str, list] = {k: [] for k in ("actions", "ee", "grip", "joints", "states", "robot")}
+    rec: dict[str, list] = {k: [] for k in ("actions", "labels", "ee", "grip", "joints", "states", "robot")}
     done = False
     try:
         for _ in range(NUM_WAIT_STEPS):
@@ -73,7 +79,8 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int)
         for step in range(max_steps):
             state = env.privileged_state(spec, step)
             chunk = policy.predict_action_chunk({"instruction": [task.language], "privileged": [state]})
-            action = postprocess_actions(chunk[0, :1])[0]
+            label = postprocess_actions(chunk[0, :1])[0]
+            action = perturb.executed(label, step)
             rec["states"].append(placement if step == 0 else env.sim_state())
             rec["robot"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"],
                                                 obs["robot0_eef_quat"]]))
@@ -81,6 +88,7 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int)
             rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
             rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
             rec["actions"].append(action)
+            rec["labels"].append(label)
             obs, done = env.step(action)
             if done:
                 break
@@ -92,5 +100,6 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int)
         out.arrays = DemoArrays(actions=np.stack(rec["actions"]), agentview_rgb=None, eye_in_hand_rgb=None,
                                 ee_states=np.stack(rec["ee"]), gripper_states=np.stack(rec["grip"]),
                                 joint_states=np.stack(rec["joints"]), states=np.stack(rec["states"]),
-                                robot_states=np.stack(rec["robot"]), model_file=env.env.env.sim.model.get_xml())
+                                robot_states=np.stack(rec["robot"]), model_file=env.env.env.sim.model.get_xml(),
+                                expert_actions=np.stack(rec["labels"]) if noise.active else None)
     return out

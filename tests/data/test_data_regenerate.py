@@ -215,3 +215,53 @@ def test_regenerating_tasks_side_by_side_keeps_every_files_summary(tmp_path):
     with pytest.raises(ValueError, match=r"libero_10_metainfo.json.*another --target-dir"):
         merge_metainfo(meta, "libero_10", RegenerateConfig(resolution=256), [_report("c_demo.hdf5", 1)])
     assert len(json.loads(meta.read_text())["files"]) == 2  # the refused run changed nothing
+
+
+def test_expert_actions_ride_along_with_their_kept_actions_and_become_the_labels_on_request(tmp_path):
+    """A DART recording (libero_eval/scripted/execution_noise.py): ``actions`` were executed (and are replayed),
+    ``expert_actions`` are the clean labels; the no-op rule drops a step from both, and a reader asked for
+    ``action_key="expert_actions"`` trains on the labels with the same proprio."""
+    executed = np.array([Z_OPEN, MOVE, Z_OPEN, MOVE, Z_CLOSE, Z_CLOSE, MOVE], dtype=np.float64)
+    labels = executed.copy()
+    labels[:, 0] -= 0.05  # the perturbation, undone
+    d, _ = make_demo(T=len(executed), size=8)
+    d.actions, d.expert_actions, d.agentview_rgb, d.eye_in_hand_rgb = executed, labels, None, None
+    d.states[0, 0] = 0.0
+    src = tmp_path / "raw" / "KITCHEN_SCENE1_do_it_demo.hdf5"
+    src.parent.mkdir()
+    with h5py.File(src, "w") as fh:
+        write_demo(fh.create_group("data"), "demo_0", d, "raw")
+    dst = tmp_path / "out" / src.name
+    kw = dict(quat2axisangle=lambda q: np.zeros(3))
+    assert regenerate_file(src, dst, FakeEnv(0.5), RegenerateConfig(wait_steps=0, cameras=False), **kw)["kept"] == 1
+    keep = keep_mask(executed)
+    with h5py.File(dst) as fh:
+        np.testing.assert_array_equal(fh["data/demo_0/actions"][()], executed[keep])
+        np.testing.assert_array_equal(fh["data/demo_0/expert_actions"][()], labels[keep])
+    plain = scan_file(dst, images=False)[0][0]
+    taught = scan_file(dst, images=False, action_key="expert_actions")[0][0]
+    np.testing.assert_allclose(plain.actions, executed[keep])
+    np.testing.assert_allclose(taught.actions, labels[keep])
+    np.testing.assert_array_equal(plain.proprio, taught.proprio)
+    # a file without labels, or with labels of another length, is refused by name
+    (tmp_path / "old").mkdir()
+    old = _raw_file(tmp_path / "old", [[MOVE, MOVE]])
+    with pytest.raises(DataError, match=r"data/demo_0/expert_actions: missing"):
+        scan_file(old, action_key="expert_actions")
+    with h5py.File(dst, "a") as fh:
+        del fh["data/demo_0/expert_actions"]
+        fh["data/demo_0"].create_dataset("expert_actions", data=labels[:2])
+    with pytest.raises(DataError, match=r"data/demo_0/expert_actions: shape \(2, 7\), expected \(4, 7\)"):
+        scan_file(dst, images=False, action_key="expert_actions")
+    with pytest.raises(ValueError, match="action_key 'labels'"):
+        scan_file(dst, images=False, action_key="labels")
+    d.expert_actions = labels[:3]
+    with h5py.File(tmp_path / "bad.hdf5", "w") as fh, pytest.raises(ValueError, match="expert_actions has shape"):
+        write_demo(fh.create_group("data"), "demo_0", d, "raw")
+
+
+def test_the_data_config_names_a_bad_label_key():
+    from vla_lie_head.data.dataset import LiberoDataConfig
+
+    with pytest.raises(ValueError, match="LiberoDataConfig.action_key must be one of"):
+        LiberoDataConfig(action_key="expert")

@@ -183,6 +183,23 @@ def test_the_third_grid_differs_from_the_second_only_in_its_declared_demos():
     assert v2 == v3
 
 
+def test_the_fourth_grid_differs_from_the_third_only_in_its_declared_dart_demos_and_labels():
+    """v4 (configs/experiment_libero_closed_loop_v4.yaml) is v3 with demos recorded under DART execution noise and
+    the policies trained on the expert's clean actions: its own data, one more training override (the labels'
+    key), its own name, outputs and document; the tasks, heads, seeds, budget, trials and comparisons are v3's."""
+    from vla_lie_head.utils.config import to_dict
+
+    v3 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v3.yaml"))
+    v4 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v4.yaml"))
+    assert (v3["closed_loop"].pop("data_dir"), v4["closed_loop"].pop("data_dir")) == (
+        "data/libero_scripted_200/regenerated", "data/libero_scripted_dart/regenerated")
+    assert v4["closed_loop"].pop("train_overrides") == [*v3["closed_loop"].pop("train_overrides"),
+                                                         "data.action_key=expert_actions"]
+    for key in ("name", "docs_path"):
+        assert v3.pop(key) != v4.pop(key)
+    assert v3 == v4
+
+
 def assert_differs_only_in_budget(first: str, second: str, overrides: list[str]) -> None:
     """``configs/<second>`` is ``configs/<first>`` with ``overrides`` as its training overrides, its own name and
     document, and nothing else changed."""

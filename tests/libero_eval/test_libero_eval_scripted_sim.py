@@ -116,3 +116,40 @@ def test_scripted_demos_regenerate_and_train_a_policy(tmp_path):
     assert (run / "policy" / "model.safetensors").is_file()
     losses = [json.loads(x)["loss"] for x in (run / "metrics.jsonl").read_text().splitlines() if '"loss"' in x]
     assert losses and all(np.isfinite(losses))
+
+
+def test_a_noisy_recording_replays_to_the_same_states_and_teaches_the_clean_actions(tmp_path):
+    """DART in the simulator: the recorded ``actions`` (expert + held noise) replay to a success again, and the
+    regenerated file's ``expert_actions`` (what the policy learns) are the expert's own, unperturbed."""
+    from libero_eval.scripted.record import RecordConfig, record_demos
+    from vla_lie_head.data.dataset import LiberoDataConfig, build_datasets
+    from vla_lie_head.data.regenerate import RegenerateConfig, regenerate_suite
+
+    raw = tmp_path / "raw"
+    rep = record_demos(RecordConfig(SUITE, (TASK,), str(raw), demos_per_task=1, max_attempts=3,
+                                    execution_noise=0.2))
+    assert rep["files"][0]["kept"] == 1
+    src = Path(rep["files"][0]["output"])
+    with h5py.File(src, "r") as f:
+        executed, labels = f["data/demo_0/actions"][()], f["data/demo_0/expert_actions"][()]
+        assert json.loads(f["data"].attrs["scripted_record"])["execution_noise"] == {"sigma": 0.2, "hold": 8}
+    np.testing.assert_array_equal(executed[:, -1], labels[:, -1])
+    noise = executed[:, :6] - labels[:, :6]
+    free = np.abs(executed[:, :6]) < 1.0  # entries not clipped at the controller's range
+    held = 0
+    for start in range(0, len(noise), 8):  # one draw per dimension, held over each chunk of 8 steps
+        for d in range(6):
+            values = noise[start:start + 8, d][free[start:start + 8, d]]
+            if len(values) > 1:
+                assert np.abs(values).min() > 0 and np.allclose(values, values[0], atol=1e-6)
+                held += 1
+    assert held > len(noise) // 8
+    summary = regenerate_suite(SUITE, raw, tmp_path / "regen", RegenerateConfig(cameras=False), task_ids=[TASK])
+    assert summary["kept"] == 1  # the perturbed run replays to a success again
+    cfg = dict(data_dir=str(tmp_path / "regen"), val_fraction=0.0, observation="state", chunk_size=8)
+    taught, _, _ = build_datasets(LiberoDataConfig(**cfg, action_key="expert_actions", stats_dir=str(tmp_path / "s1")))
+    plain, _, _ = build_datasets(LiberoDataConfig(**cfg, stats_dir=str(tmp_path / "s2")))
+    from vla_lie_head.data.noops import keep_mask
+
+    np.testing.assert_allclose(taught.records[0].actions, labels[keep_mask(executed)], atol=1e-6)
+    assert not np.allclose(taught.records[0].actions, plain.records[0].actions)

@@ -37,7 +37,7 @@ from vla_lie_head import processor as _processor  # a module import: processor i
 from vla_lie_head.contract import DEFAULT_SHAPES
 from vla_lie_head.normalization import DatasetStatistics
 
-from .schema import IMAGE_KEYS, RELEASED_PAIRINGS, DemoRecord, find_hdf5_files, scan_files
+from .schema import ACTION_KEYS, IMAGE_KEYS, RELEASED_PAIRINGS, DemoRecord, find_hdf5_files, scan_files
 from .statistics import load_or_compute_statistics
 from .transforms import AugmentConfig, to_channels_first
 
@@ -68,6 +68,7 @@ class LiberoDataConfig:
     episode_end: str = "pad"          # "pad" (every start, last action repeated) | "oft" (no start in the last H-1)
     released_pairing: str = "refuse"  # LIBERO's released files: "refuse" | "shift" | "as_stored" (schema.py)
     observation: str = "images"       # "images" | "state" (OBSERVATIONS); training sets it from the policy
+    action_key: str = "actions"       # the labels: "actions" | "expert_actions" (a DART recording; schema.ACTION_KEYS)
 
     def __post_init__(self) -> None:
         if self.image_size < 8:
@@ -83,6 +84,8 @@ class LiberoDataConfig:
                              f"{self.released_pairing!r}")
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"LiberoDataConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        if self.action_key not in ACTION_KEYS:
+            raise ValueError(f"LiberoDataConfig.action_key must be one of {ACTION_KEYS}, got {self.action_key!r}")
         if isinstance(self.augmentation, dict):
             self.augmentation = AugmentConfig(**self.augmentation)
 
@@ -274,9 +277,11 @@ def build_datasets(cfg: LiberoDataConfig) -> tuple[LiberoDataset, LiberoDataset 
     """
     files = find_hdf5_files(cfg.data_dir)
     records = scan_files(files, skip_bad_demos=cfg.skip_bad_demos, released_pairing=cfg.released_pairing,
-                         object_poses=cfg.object_poses, images=not cfg.object_poses)
+                         object_poses=cfg.object_poses, images=not cfg.object_poses, action_key=cfg.action_key)
     name = cfg.dataset_name or Path(files[0]).resolve().parent.name
     options = {"observation": cfg.observation} if cfg.object_poses else {}  # the images key stays as it was
+    if cfg.action_key != "actions":  # ... and so does the default labels' key
+        options["action_key"] = cfg.action_key
     stats, cached = load_or_compute_statistics(records, files, name, cfg.stats_dir,
                                                skip_bad_demos=cfg.skip_bad_demos,
                                                released_pairing=cfg.released_pairing, **options)

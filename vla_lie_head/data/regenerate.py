@@ -11,6 +11,8 @@ Replays each demo in the simulator, as OFT's ``regenerate_libero_dataset.py`` do
 * ``cameras=False`` (for a policy that reads no frame): the camera sensors are stubbed, nothing is rendered
   or written but the frames (states, actions and proprio bit-identical to a rendered replay's; ~7x faster on a CPU);
 * only demos whose replay ends in success (``done``) are written, under their original key;
+* a demo recorded with execution noise (DART) carries ``expert_actions`` (the clean label of each executed
+  action): it rides along, step for step with the kept actions (``actions`` stay what is replayed);
 * like OFT's, the output's ``data`` group has no attributes (no ``problem_info``): readers take the
   instruction from the file name, which is ``task.language``.
 
@@ -38,7 +40,7 @@ from vla_lie_head.utils.camera_sensors import set_camera_rendering
 from vla_lie_head.utils.rendering import configure_headless_rendering
 
 from .noops import NOOP_THRESHOLD, is_noop
-from .writer import DemoArrays, write_demo
+from .writer import EXPERT_ACTIONS_KEY, DemoArrays, write_demo
 
 log = logging.getLogger(__name__)
 
@@ -67,9 +69,14 @@ def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
 
 def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.ndarray,
                 cfg: RegenerateConfig,
-                quat2axisangle: Callable[[np.ndarray], np.ndarray] = _quat2axisangle
+                quat2axisangle: Callable[[np.ndarray], np.ndarray] = _quat2axisangle,
+                expert_actions: np.ndarray | None = None,
                 ) -> tuple[DemoArrays, bool, int]:
-    """Replay one demo; ``(arrays, success, number of no-ops dropped)``."""
+    """Replay one demo; ``(arrays, success, number of no-ops dropped)``. ``expert_actions`` (one per action)
+    are kept where their action is kept."""
+    if expert_actions is not None and np.shape(expert_actions) != np.shape(actions):
+        raise ValueError(f"replay_demo: expert_actions has shape {np.shape(expert_actions)}, expected the "
+                         f"actions' {np.shape(actions)}")
     env.reset()
     if not cfg.cameras:  # after the reset, which rebuilds the sensors; frames are never written either way
         set_camera_rendering(getattr(env, "env", None), False)
@@ -78,9 +85,9 @@ def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.
     for _ in range(cfg.wait_steps):
         obs, _, done, _ = env.step(list(DUMMY_ACTION))
     rec: dict[str, list] = {k: [] for k in ("states", "robot_states", "actions", "ee", "grip", "joints",
-                                            "agent", "wrist")}
+                                            "agent", "wrist", "labels")}
     dropped = 0
-    for action in np.asarray(actions, dtype=np.float64):
+    for i, action in enumerate(np.asarray(actions, dtype=np.float64)):
         prev = rec["actions"][-1] if rec["actions"] else None
         if is_noop(action, prev, cfg.noop_threshold):
             dropped += 1
@@ -93,6 +100,8 @@ def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.
             rec["robot_states"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"],
                                                        obs["robot0_eef_quat"]]))
         rec["actions"].append(action)
+        if expert_actions is not None:
+            rec["labels"].append(np.asarray(expert_actions[i], dtype=np.float64))
         rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
         rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
         rec["ee"].append(np.concatenate([obs["robot0_eef_pos"], quat2axisangle(obs["robot0_eef_quat"])]))
@@ -107,6 +116,7 @@ def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.
         eye_in_hand_rgb=np.stack(rec["wrist"]) if cfg.cameras else None, ee_states=np.stack(rec["ee"]),
         gripper_states=np.stack(rec["grip"]), joint_states=np.stack(rec["joints"]),
         states=np.stack(rec["states"]), robot_states=np.stack(rec["robot_states"]),
+        expert_actions=np.stack(rec["labels"]) if expert_actions is not None else None,
     )
     return arrays, bool(done), dropped
 
@@ -134,8 +144,10 @@ def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig
             for name in ("actions", "states", "robot_states"):
                 if name not in d:
                     raise ValueError(f"{src}: data/{key}/{name}: missing (needed for the replay)")
+            labels = d[EXPERT_ACTIONS_KEY][()] if EXPERT_ACTIONS_KEY in d else None
             arrays, success, dropped = replay_demo(env, d["actions"][()], d["states"][()],
-                                                   d["robot_states"][0], cfg, **replay_kwargs)
+                                                   d["robot_states"][0], cfg, expert_actions=labels,
+                                                   **replay_kwargs)
             # the source demo's attributes ride along (the model XML the privileged-state condition reads
             # object poses through, a scripted demo's choices); the step count changed with the no-ops
             arrays.attrs.update({k: v for k, v in d.attrs.items() if k != "num_samples"})

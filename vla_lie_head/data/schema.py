@@ -51,6 +51,10 @@ GRIPPER_DIM = dict(PROPRIO_LAYOUT)["gripper_qpos"]  # obs/gripper_states
 _ACTION_TOL = 1e-6
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 RELEASED_PAIRINGS = ("refuse", "shift", "as_stored")
+# Where a demo's training labels are read: ``actions`` (what was executed: every LIBERO file), or
+# ``expert_actions`` (a scripted demo recorded with execution noise, DART: the expert's clean action at each
+# executed state; libero_eval/scripted/execution_noise.py). Proprio and states are the same either way.
+ACTION_KEYS = ("actions", "expert_actions")
 
 
 class DataError(ValueError):
@@ -166,22 +170,34 @@ def _check_array(path: Path, demo: str, key: str, x: np.ndarray, T: int, dim: in
     return x
 
 
-def validate_demo(path: Path, demo: str, grp: h5py.Group,
-                  images: bool = True) -> tuple[np.ndarray, np.ndarray, tuple]:
-    """Check one demo against the schema; return ``(actions, proprio, image_shapes)``.
-
-    ``images=False`` (a reader that uses no frame): the camera datasets may be absent (a regeneration
-    ``--no-cameras``); present, they are checked as always. ``image_shapes`` is then ``()``."""
-    actions = np.asarray(_dataset(path, demo, grp, "actions")[()], dtype=np.float64)
-    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or actions.shape[0] == 0:
-        raise DataError(f"{path}: data/{demo}/actions: shape {actions.shape}, expected (T>0, {ACTION_DIM})")
-    T = actions.shape[0]
-    _check_array(path, demo, "actions", actions, T, ACTION_DIM)
+def _read_actions(path: Path, demo: str, grp: h5py.Group, key: str, T: int | None = None) -> np.ndarray:
+    actions = np.asarray(_dataset(path, demo, grp, key)[()], dtype=np.float64)
+    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or actions.shape[0] == 0 or (
+            T is not None and actions.shape[0] != T):
+        raise DataError(f"{path}: data/{demo}/{key}: shape {actions.shape}, expected "
+                        f"({'T>0' if T is None else T}, {ACTION_DIM})")
+    _check_array(path, demo, key, actions, actions.shape[0], ACTION_DIM)
     out = np.abs(actions) > 1.0 + _ACTION_TOL
     if out.any():
         t, d = (int(v) for v in np.argwhere(out)[0])
-        raise DataError(f"{path}: data/{demo}/actions: value {actions[t, d]:.6g} at timestep {t}, dim {d} "
+        raise DataError(f"{path}: data/{demo}/{key}: value {actions[t, d]:.6g} at timestep {t}, dim {d} "
                         "is outside [-1, 1]")
+    return actions
+
+
+def validate_demo(path: Path, demo: str, grp: h5py.Group,
+                  images: bool = True, action_key: str = "actions") -> tuple[np.ndarray, np.ndarray, tuple]:
+    """Check one demo against the schema; return ``(actions, proprio, image_shapes)``.
+
+    ``images=False`` (a reader that uses no frame): the camera datasets may be absent (a regeneration
+    ``--no-cameras``); present, they are checked as always. ``image_shapes`` is then ``()``.
+    ``action_key`` (:data:`ACTION_KEYS`): the labels returned; ``expert_actions`` must match ``actions``' length."""
+    if action_key not in ACTION_KEYS:
+        raise ValueError(f"action_key {action_key!r}: expected one of {ACTION_KEYS}")
+    actions = _read_actions(path, demo, grp, "actions")
+    T = actions.shape[0]
+    if action_key != "actions":
+        actions = _read_actions(path, demo, grp, action_key, T)
     ee = _check_array(path, demo, EE_STATES_KEY,
                       np.asarray(_dataset(path, demo, grp, EE_STATES_KEY)[()], np.float64), T, EE_DIM)
     gr = _check_array(path, demo, GRIPPER_STATES_KEY,
@@ -253,7 +269,7 @@ def with_object_poses(path: Path, demo: str, grp: h5py.Group, proprio: np.ndarra
 
 def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
               released_pairing: str = "as_stored", object_poses: bool = False,
-              images: bool = True) -> tuple[list[DemoRecord], int]:
+              images: bool = True, action_key: str = "actions") -> tuple[list[DemoRecord], int]:
     """Validate every demo of one file; ``(records, number_skipped)``. Bad demos raise unless skipped.
 
     ``released_pairing`` (released layout only): ``as_stored`` reads rows as they are, ``shift`` pairs each
@@ -261,6 +277,7 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
     ``object_poses``: append every free object's pose to the proprio (the privileged-state condition); every
     demo of the file must have the same objects.
     ``images``: the camera frames must be there (False: a state-only reader; see :func:`validate_demo`).
+    ``action_key``: the dataset the labels come from (:data:`ACTION_KEYS`).
     """
     if released_pairing not in RELEASED_PAIRINGS:
         raise ValueError(f"released_pairing {released_pairing!r}: expected one of {RELEASED_PAIRINGS}")
@@ -286,7 +303,7 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
             log.warning("%s: data/ holds no demo_<i> groups; file skipped", path)
         for demo in keys:
             try:
-                actions, proprio, shapes = validate_demo(path, demo, data[demo], images)
+                actions, proprio, shapes = validate_demo(path, demo, data[demo], images, action_key)
                 if object_poses:
                     proprio, objects = with_object_poses(path, demo, data[demo], proprio, objects)
                 if layout == "released":
@@ -304,12 +321,12 @@ def scan_file(path: str | os.PathLike, skip_bad_demos: bool = False,
 
 def scan_files(files: Iterable[Path], skip_bad_demos: bool = False,
                released_pairing: str = "as_stored", object_poses: bool = False,
-               images: bool = True) -> list[DemoRecord]:
+               images: bool = True, action_key: str = "actions") -> list[DemoRecord]:
     """Scan several files; logs the total number of skipped demos. With ``object_poses`` every file must
     have the same objects (one policy input layout)."""
     records, skipped = [], 0
     for f in files:
-        r, s = scan_file(f, skip_bad_demos, released_pairing, object_poses, images)
+        r, s = scan_file(f, skip_bad_demos, released_pairing, object_poses, images, action_key)
         if object_poses and records and r and r[0].objects != records[0].objects:
             raise DataError(f"{f}: objects {list(r[0].objects)} differ from {records[0].file}'s "
                             f"{list(records[0].objects)}; one privileged-state policy takes one scene's objects")

@@ -19,6 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+EXPERT_ACTIONS_KEY = "expert_actions"  # DemoArrays.expert_actions' dataset, beside ``actions``
 LAYOUTS = ("released", "regenerated")  # what the data readers train on
 WRITE_LAYOUTS = (*LAYOUTS, "raw")  # ... and the raw layout, which only the regenerator reads
 
@@ -37,6 +38,9 @@ class DemoArrays:
     robot_states: np.ndarray     # (T, 9) gripper qpos (2) + eef pos (3) + eef quat xyzw (4)
     attrs: dict[str, Any] = field(default_factory=dict)   # extra demo attributes
     model_file: str = ""         # released layout: the MuJoCo XML of the episode
+    # (T, 7) the expert's clean action at each state when ``actions`` were executed with noise (DART,
+    # libero_eval/scripted/execution_noise.py); an extra dataset LIBERO's readers ignore. None: not written.
+    expert_actions: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
@@ -78,6 +82,11 @@ def write_demo(data: h5py.Group, key: str, demo: DemoArrays, layout: str,
             img_kw: dict[str, Any] = {"compression": compression, "chunks": (1, *img.shape[1:])} if compression else {}
             obs.create_dataset(name, data=img, **img_kw)
     grp.create_dataset("actions", data=np.asarray(demo.actions, dtype=np.float64))
+    if demo.expert_actions is not None:
+        if np.shape(demo.expert_actions) != np.shape(demo.actions):
+            raise ValueError(f"write_demo({key!r}): expert_actions has shape {np.shape(demo.expert_actions)}, "
+                             f"expected the actions' {np.shape(demo.actions)}")
+        grp.create_dataset(EXPERT_ACTIONS_KEY, data=np.asarray(demo.expert_actions, dtype=np.float64))
     grp.create_dataset("states", data=np.asarray(demo.states, dtype=np.float64))
     grp.create_dataset("robot_states", data=np.asarray(demo.robot_states, dtype=np.float64))
     last = np.zeros(T, dtype=np.uint8)
