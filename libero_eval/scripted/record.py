@@ -66,8 +66,7 @@ class RecordConfig:
 
 # The sources an attempt's result depends on (the recorder's own bookkeeping is not among them).
 EXPERT_SOURCES = ("scripted/choices.py", "scripted/execution_noise.py", "scripted/motion.py", "scripted/pick_place.py",
-                  "scripted/plans.py",
-                  "scripted/policy.py", "scripted/rollout.py", "privileged.py", "env.py")
+                  "scripted/plans.py", "scripted/policy.py", "scripted/rollout.py", "privileged.py", "env.py")
 
 
 def expert_fingerprint() -> str:
