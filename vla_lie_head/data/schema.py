@@ -39,6 +39,8 @@ import numpy as np
 
 from vla_lie_head.contract import ACTION_DIM, PROPRIO_LAYOUT
 
+from .writer import EXPERT_ACTIONS_KEY
+
 log = logging.getLogger(__name__)
 
 AGENTVIEW_KEY = "obs/agentview_rgb"
@@ -54,7 +56,7 @@ RELEASED_PAIRINGS = ("refuse", "shift", "as_stored")
 # Where a demo's training labels are read: ``actions`` (what was executed: every LIBERO file), or
 # ``expert_actions`` (a scripted demo recorded with execution noise, DART: the expert's clean action at each
 # executed state; libero_eval/scripted/execution_noise.py). Proprio and states are the same either way.
-ACTION_KEYS = ("actions", "expert_actions")
+ACTION_KEYS = ("actions", EXPERT_ACTIONS_KEY)
 
 
 class DataError(ValueError):
