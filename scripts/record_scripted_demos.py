@@ -35,12 +35,18 @@ def main(argv: list[str] | None = None) -> int:
                         "(action units; 0.05 m, 0.5 rad per unit), keep its clean action as expert_actions "
                         "(libero_eval/scripted/execution_noise.py); default 0: none")
     p.add_argument("--noise-hold", type=int, default=8, help="steps each perturbation is held for (default 8)")
+    p.add_argument("--takeover-policy", nargs="+", default=[], metavar="DIR",
+                   help="DAgger: privileged-state policy directories; attempt k's first steps are driven by the "
+                        "k-th (cyclically), the expert labels every state and finishes the task "
+                        "(libero_eval/scripted/takeover.py)")
+    p.add_argument("--takeover-max-chunks", type=int, default=40,
+                   help="the policy drives 1 .. this many chunks of 8 steps, drawn per attempt (default 40)")
     p.add_argument("--out", required=True, help="directory for <task>_demo.hdf5 and scripted_metainfo.json")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         cfg = RecordConfig(a.suite, tuple(a.tasks), a.out, a.demos_per_task, a.max_attempts, a.record_seed, a.workers,
-                           a.execution_noise, a.noise_hold)
+                           a.execution_noise, a.noise_hold, tuple(a.takeover_policy), a.takeover_max_chunks)
         report = record_demos(cfg)
     except (ValueError, KeyError, FileNotFoundError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr)

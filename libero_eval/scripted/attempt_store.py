@@ -55,6 +55,8 @@ class AttemptStore:
         if attempt.arrays is not None:
             arrays = {k: getattr(attempt.arrays, k) for k in ARRAY_FIELDS}
             arrays["model_file"] = np.array(attempt.arrays.model_file)
+            if attempt.arrays.expert_actions is not None:  # DART's / a takeover's labels (a resume must keep them)
+                arrays["expert_actions"] = attempt.arrays.expert_actions
             _write_atomic(stem.with_suffix(".npz"), lambda f: np.savez(f, **arrays))
         _write_atomic(stem.with_suffix(".json"), lambda f: f.write(json.dumps(attempt.summary()).encode()))
 
@@ -69,6 +71,7 @@ class AttemptStore:
                 raise FileNotFoundError(f"{npz}: missing, but {path.name} records a success")
             with np.load(npz) as z:
                 attempt.arrays = DemoArrays(agentview_rgb=None, eye_in_hand_rgb=None, model_file=str(z["model_file"]),
+                                            expert_actions=z["expert_actions"] if "expert_actions" in z else None,
                                             **{k: z[k] for k in ARRAY_FIELDS})
         return attempt
 

@@ -27,6 +27,7 @@ from .attempt_store import AttemptStore
 from .execution_noise import ExecutionNoise
 from .plans import plan_for
 from .rollout import Attempt
+from .takeover import Takeover
 
 log = logging.getLogger(__name__)
 METAINFO = "scripted_metainfo.json"
@@ -45,9 +46,13 @@ class RecordConfig:
     workers: int = 1
     execution_noise: float = 0.0  # DART: sigma per motion dimension, action units (execution_noise.py); 0: none
     noise_hold: int = 8  # steps each perturbation is held for (OFT's open-loop chunk)
+    # DAgger: policy directories that drive each attempt's first steps, the expert labels and finishes (takeover.py)
+    takeover_drivers: tuple[str, ...] = ()
+    takeover_max_chunks: int = 40  # the longest prefix, in chunks of 8 steps
 
     def __post_init__(self) -> None:
         ExecutionNoise(self.execution_noise, self.noise_hold)  # refuses a bad value by name
+        self.takeover  # ... and a driver that is not a policy directory
         for name in ("demos_per_task", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RecordConfig.{name}: expected >= 1, got {getattr(self, name)}")
@@ -63,10 +68,15 @@ class RecordConfig:
     def noise(self) -> ExecutionNoise:
         return ExecutionNoise(self.execution_noise, self.noise_hold)
 
+    @property
+    def takeover(self) -> Takeover:
+        return Takeover(tuple(self.takeover_drivers), self.takeover_max_chunks)
+
 
 # The sources an attempt's result depends on (the recorder's own bookkeeping is not among them).
 EXPERT_SOURCES = ("scripted/choices.py", "scripted/execution_noise.py", "scripted/motion.py", "scripted/pick_place.py",
-                  "scripted/plans.py", "scripted/policy.py", "scripted/rollout.py", "privileged.py", "env.py")
+                  "scripted/plans.py", "scripted/policy.py", "scripted/rollout.py", "scripted/takeover.py", "privileged.py",
+                  "env.py")
 
 
 def expert_fingerprint() -> str:
@@ -83,6 +93,8 @@ def attempt_identity(task: TaskInfo, cfg: RecordConfig) -> dict[str, Any]:
              "max_steps": max_steps_for(task.suite), "expert": expert_fingerprint()}
     if cfg.noise.active:  # a noiseless recording's identity is what it was before the option existed
         ident["execution_noise"] = {"sigma": cfg.execution_noise, "hold": cfg.noise_hold}
+    if cfg.takeover.active:  # the drivers' weights, not only their paths
+        ident["takeover"] = cfg.takeover.identity()
     return ident
 
 
@@ -134,7 +146,7 @@ _ENV: dict[str, Any] = {}  # a worker's environment, kept while its attempts sha
 
 
 def _run_attempt(task_d: dict[str, Any], record_seed: int, attempt: int, max_steps: int,
-                 noise: ExecutionNoise | None = None) -> Attempt:
+                 noise: ExecutionNoise | None = None, takeover: Takeover | None = None) -> Attempt:
     from ..env import TaskEnv
     from .rollout import record_attempt
 
@@ -144,7 +156,7 @@ def _run_attempt(task_d: dict[str, Any], record_seed: int, attempt: int, max_ste
         if env is not None:
             env.close()
         env = _ENV["env"] = TaskEnv(task)
-    return record_attempt(env, record_seed, attempt, max_steps, noise)
+    return record_attempt(env, record_seed, attempt, max_steps, noise, takeover)
 
 
 def _init_worker() -> None:
@@ -202,7 +214,8 @@ def record_task(task: TaskInfo, cfg: RecordConfig, pool: ProcessPoolExecutor | N
     max_steps = max_steps_for(task.suite)
 
     def submit(k: int) -> Future:
-        return pool.submit(_run_attempt, asdict(task), cfg.record_seed, k, max_steps, cfg.noise)
+        return pool.submit(_run_attempt, asdict(task), cfg.record_seed, k, max_steps, cfg.noise,
+                           cfg.takeover)
 
     def on_result(a: Attempt) -> None:
         store.save(a)

@@ -7,8 +7,9 @@ would leak the test set into training. Before every executed action it keeps wha
 ``create_dataset.py`` stores except the images (``ee_states``, ``gripper_states``, ``joint_states``, the
 flattened simulator ``states``, ``robot_states``); ``states[0]`` is the placement. No camera is rendered:
 a rendered step costs ~10x a blind one here (docs/anchors.md), and the regenerator renders anyway.
-With execution noise (``execution_noise``, DART) ``actions`` holds what was executed (a replay must reproduce
-the states) and ``expert_actions`` the expert's clean action at each of those states (what a policy learns).
+With execution noise (``execution_noise``, DART) or a policy takeover (``takeover``, DAgger) ``actions`` holds
+what was executed (a replay must reproduce the states) and ``expert_actions`` the expert's clean action at each
+of those states (what a policy learns).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from .choices import draw
 from .execution_noise import ExecutionNoise
 from .plans import plan_for
 from .policy import ScriptedPolicy
+from .takeover import ModeTracker, PolicyDriver, Takeover, load_driver
 
 
 @dataclass
@@ -56,18 +58,27 @@ def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
 
 
 def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
-                   noise: ExecutionNoise | None = None) -> Attempt:
-    """Roll out attempt ``attempt`` of ``env``'s task with its drawn choices; keep the arrays of a success."""
+                   noise: ExecutionNoise | None = None, takeover: Takeover | None = None) -> Attempt:
+    """Roll out attempt ``attempt`` of ``env``'s task with its drawn choices; keep the arrays of a success.
+
+    ``takeover``: a learned policy drives the first steps, the expert labels them and finishes (takeover.py)."""
     from vla_lie_head.data.writer import DemoArrays
 
     task = env.task
     plan = plan_for(task.name)
     choices = draw(plan, record_seed, task.name, attempt)
-    policy = ScriptedPolicy(choose=lambda _key, _name: choices)
     seed = placement_seed(record_seed, task.suite, task.task_id, attempt)
     spec = EpisodeSpec(record_seed, task.suite, task.task_id, attempt, max_steps)
     noise = noise or ExecutionNoise()
     perturb = noise.sampler(record_seed, task.suite, task.task_id, attempt)
+    takeover = takeover or Takeover()
+    experts = ModeTracker(plan, choices) if takeover.active else None
+    policy = None if experts is not None else ScriptedPolicy(choose=lambda _key, _name: choices)
+    prefix, driver = 0, None
+    if takeover.active:
+        prefix = takeover.prefix_steps(record_seed, task.suite, task.task_id, attempt)
+        driver = PolicyDriver(load_driver(takeover.driver(attempt)), (int(record_seed), task.suite, task.task_id,
+                                                                        int(attempt)))
     t0 = time.perf_counter()
     obs, placement = env.reset_placement(seed)
     blind = env.set_camera_rendering(False)
@@ -78,9 +89,17 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
             obs, _ = env.step(DUMMY_ACTION)
         for step in range(max_steps):
             state = env.privileged_state(spec, step)
-            chunk = policy.predict_action_chunk({"instruction": [task.language], "privileged": [state]})
-            label = postprocess_actions(chunk[0, :1])[0]
-            action = perturb.executed(label, step)
+            if experts is not None:
+                if step == prefix:
+                    experts.commit()
+                label = experts.step(state, task.language)
+                driven = driver.action(step, obs, state, task.language) if step < prefix else label
+            else:
+                chunk = policy.predict_action_chunk({"instruction": [task.language], "privileged": [state]})
+                label = driven = postprocess_actions(chunk[0, :1])[0]
+            action = perturb.executed(driven, step)
+            if experts is not None:
+                experts.executed(action)
             rec["states"].append(placement if step == 0 else env.sim_state())
             rec["robot"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"],
                                                 obs["robot0_eef_quat"]]))
@@ -95,11 +114,17 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
     finally:
         if blind:
             env.set_camera_rendering(True)
+    if experts is not None:  # the labels of the expert the policy's prefix was nearest to (takeover.py)
+        choices = experts.commit()
+        rec["labels"] = list(experts.chosen_labels())
     out = Attempt(attempt, seed, done, len(rec["actions"]), choices.to_record(plan), time.perf_counter() - t0)
+    if experts is not None:
+        out.choices["takeover_prefix"] = prefix
+        out.choices["driver"] = takeover.driver(attempt)
     if done:
         out.arrays = DemoArrays(actions=np.stack(rec["actions"]), agentview_rgb=None, eye_in_hand_rgb=None,
                                 ee_states=np.stack(rec["ee"]), gripper_states=np.stack(rec["grip"]),
                                 joint_states=np.stack(rec["joints"]), states=np.stack(rec["states"]),
                                 robot_states=np.stack(rec["robot"]), model_file=env.env.env.sim.model.get_xml(),
-                                expert_actions=np.stack(rec["labels"]) if noise.active else None)
+                                expert_actions=np.stack(rec["labels"]) if noise.active or experts is not None else None)
     return out

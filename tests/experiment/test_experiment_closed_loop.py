@@ -288,3 +288,19 @@ def test_condition_bs_second_budget_differs_from_the_first_only_in_its_steps():
     assert_differs_only_in_budget("experiment_libero_closed_loop_vision.yaml",
                                   "experiment_libero_closed_loop_vision_v2.yaml",
                                   ["optim.max_steps=32000", "optim.num_steps_before_decay=24000"])
+
+
+def test_the_fifth_grid_differs_from_the_fourth_only_in_its_aggregated_data_and_its_one_task():
+    """v5 (configs/experiment_libero_closed_loop_v5.yaml) is v4 trained on DAgger's aggregated dataset (v4's DART
+    demos and the takeover demos its policies drove): its own data, task 0 only (the drivers are task-0 policies),
+    its own name and document; the heads, seeds, budget, labels' key, trials and comparisons are v4's."""
+    from vla_lie_head.utils.config import to_dict
+
+    v4 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v4.yaml"))
+    v5 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v5.yaml"))
+    assert (v4["closed_loop"].pop("data_dir"), v5["closed_loop"].pop("data_dir")) == (
+        "data/libero_scripted_dart/regenerated", "data/libero_scripted_dagger/aggregated")
+    assert (v4["closed_loop"].pop("tasks"), v5["closed_loop"].pop("tasks")) == ([0, 1, 7], [0])
+    for key in ("name", "docs_path"):
+        assert v4.pop(key) != v5.pop(key)
+    assert v4 == v5

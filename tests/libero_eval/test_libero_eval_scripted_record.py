@@ -120,7 +120,7 @@ class _FakePool:
     def __init__(self, fail_at: int | None = None):
         self.threads, self.submitted, self.fail_at = ThreadPoolExecutor(2), [], fail_at
 
-    def submit(self, _fn, _task_d, _seed, k, _max_steps, _noise) -> Future:
+    def submit(self, _fn, _task_d, _seed, k, _max_steps, _noise, _takeover) -> Future:
         return _threaded_submit(self.threads, self.submitted, self.fail_at)(k)
 
 

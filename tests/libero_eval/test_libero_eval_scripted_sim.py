@@ -153,3 +153,28 @@ def test_a_noisy_recording_replays_to_the_same_states_and_teaches_the_clean_acti
 
     np.testing.assert_allclose(taught.records[0].actions, labels[keep_mask(executed)], atol=1e-6)
     assert not np.allclose(taught.records[0].actions, plain.records[0].actions)
+
+
+def test_a_takeover_attempt_is_driven_by_the_policy_then_finished_by_the_expert_that_labels_it():
+    """DAgger in the simulator: a committed policy drives the first chunks, the expert labels every state and
+    finishes the task from there; after the takeover the executed actions are the labels; a pure function."""
+    from libero_eval.scripted.rollout import record_attempt
+    from libero_eval.scripted.takeover import Takeover
+
+    task = select_tasks("libero_10", [0])[0]
+    takeover = Takeover((str(ROOT / "results/libero_closed_loop_v4/policies/t0-l1-seed0"),), max_prefix_chunks=2)
+    env = TaskEnv(task)
+    try:
+        first = record_attempt(env, 0, 3, 520, None, takeover)
+        again = record_attempt(env, 0, 3, 520, None, takeover)
+    finally:
+        env.close()
+    prefix = first.choices["takeover_prefix"]
+    assert prefix == takeover.prefix_steps(0, "libero_10", 0, 3) and prefix in (8, 16)
+    assert first.success, first.summary()
+    executed, labels = first.arrays.actions, first.arrays.expert_actions
+    assert labels.shape == executed.shape
+    np.testing.assert_array_equal(executed[prefix:], labels[prefix:])  # the expert's own actions after it
+    assert np.abs(executed[:prefix, :6] - labels[:prefix, :6]).max() > 1e-3  # before it, the policy's
+    np.testing.assert_array_equal(again.arrays.actions, executed)
+    np.testing.assert_array_equal(again.arrays.expert_actions, labels)
