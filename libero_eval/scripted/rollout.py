@@ -57,6 +57,26 @@ def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
     return np.asarray(quat2axisangle(np.asarray(quat, dtype=np.float64)), dtype=np.float64)
 
 
+def _keep_observation(rec: dict[str, list], obs: dict[str, np.ndarray], sim_state: np.ndarray) -> None:
+    """What LIBERO's ``create_dataset.py`` keeps of the observation before an action (but the images)."""
+    rec["states"].append(sim_state)
+    rec["robot"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"], obs["robot0_eef_quat"]]))
+    rec["ee"].append(np.concatenate([obs["robot0_eef_pos"], _quat2axisangle(obs["robot0_eef_quat"])]))
+    rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
+    rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
+
+
+def _takeover_parts(takeover: Takeover, plan: tuple, choices: Any, record_seed: int, task: Any, attempt: int
+                    ) -> tuple[ModeTracker | None, PolicyDriver | None, int]:
+    """The experts that label, the policy that drives and for how many steps (none, none, 0 without a takeover)."""
+    if not takeover.active:
+        return None, None, 0
+    prefix = takeover.prefix_steps(record_seed, task.suite, task.task_id, attempt)
+    driver = PolicyDriver(load_driver(takeover.driver(attempt)), (int(record_seed), task.suite, task.task_id,
+                                                                    int(attempt)))
+    return ModeTracker(plan, choices), driver, prefix
+
+
 def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
                    noise: ExecutionNoise | None = None, takeover: Takeover | None = None) -> Attempt:
     """Roll out attempt ``attempt`` of ``env``'s task with its drawn choices; keep the arrays of a success.
@@ -72,13 +92,8 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
     noise = noise or ExecutionNoise()
     perturb = noise.sampler(record_seed, task.suite, task.task_id, attempt)
     takeover = takeover or Takeover()
-    experts = ModeTracker(plan, choices) if takeover.active else None
+    experts, driver, prefix = _takeover_parts(takeover, plan, choices, record_seed, task, attempt)
     policy = None if experts is not None else ScriptedPolicy(choose=lambda _key, _name: choices)
-    prefix, driver = 0, None
-    if takeover.active:
-        prefix = takeover.prefix_steps(record_seed, task.suite, task.task_id, attempt)
-        driver = PolicyDriver(load_driver(takeover.driver(attempt)), (int(record_seed), task.suite, task.task_id,
-                                                                        int(attempt)))
     t0 = time.perf_counter()
     obs, placement = env.reset_placement(seed)
     blind = env.set_camera_rendering(False)
@@ -100,12 +115,7 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
             action = perturb.executed(driven, step)
             if experts is not None:
                 experts.executed(action)
-            rec["states"].append(placement if step == 0 else env.sim_state())
-            rec["robot"].append(np.concatenate([obs["robot0_gripper_qpos"], obs["robot0_eef_pos"],
-                                                obs["robot0_eef_quat"]]))
-            rec["ee"].append(np.concatenate([obs["robot0_eef_pos"], _quat2axisangle(obs["robot0_eef_quat"])]))
-            rec["grip"].append(np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64))
-            rec["joints"].append(np.asarray(obs["robot0_joint_pos"], dtype=np.float64))
+            _keep_observation(rec, obs, placement if step == 0 else env.sim_state())
             rec["actions"].append(action)
             rec["labels"].append(label)
             obs, done = env.step(action)
@@ -119,8 +129,7 @@ def record_attempt(env: TaskEnv, record_seed: int, attempt: int, max_steps: int,
         rec["labels"] = list(experts.chosen_labels())
     out = Attempt(attempt, seed, done, len(rec["actions"]), choices.to_record(plan), time.perf_counter() - t0)
     if experts is not None:
-        out.choices["takeover_prefix"] = prefix
-        out.choices["driver"] = takeover.driver(attempt)
+        out.choices.update(takeover_prefix=prefix, driver=takeover.driver(attempt))
     if done:
         out.arrays = DemoArrays(actions=np.stack(rec["actions"]), agentview_rgb=None, eye_in_hand_rgb=None,
                                 ee_states=np.stack(rec["ee"]), gripper_states=np.stack(rec["grip"]),
