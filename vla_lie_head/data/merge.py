@@ -18,16 +18,13 @@ from typing import Any
 
 import h5py
 
+from .schema import demo_keys
+
 
 def _datasets(group: h5py.Group) -> list[str]:
     names: list[str] = []
     group.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
     return sorted(names)
-
-
-def _demo_keys(data: h5py.Group) -> list[str]:
-    keys = [k for k in data.keys() if k.startswith("demo_") and k[5:].isdigit()]
-    return sorted(keys, key=lambda k: int(k[5:]))
 
 
 def merge_demo_files(sources: list[str | Path], dst: str | Path) -> dict[str, Any]:
@@ -54,7 +51,7 @@ def merge_demo_files(sources: list[str | Path], dst: str | Path) -> dict[str, An
                 with h5py.File(src, "r", locking=False) as fin:
                     if "data" not in fin:
                         raise ValueError(f"{src}: missing top-level group 'data'; not a LIBERO demonstration file")
-                    keys = _demo_keys(fin["data"])
+                    keys = demo_keys(src, fin["data"])
                     if not keys:
                         raise ValueError(f"{src}: data holds no demo_<i> groups")
                     for key in keys:

@@ -40,6 +40,7 @@ from vla_lie_head.utils.camera_sensors import set_camera_rendering
 from vla_lie_head.utils.rendering import configure_headless_rendering
 
 from .noops import NOOP_THRESHOLD, is_noop
+from .schema import demo_keys
 from .writer import EXPERT_ACTIONS_KEY, DemoArrays, write_demo
 
 log = logging.getLogger(__name__)
@@ -121,11 +122,6 @@ def replay_demo(env, actions: np.ndarray, states: np.ndarray, robot_states0: np.
     return arrays, bool(done), dropped
 
 
-def _demo_keys(data: h5py.Group) -> list[str]:
-    keys = [k for k in data.keys() if k.startswith("demo_") and k[5:].isdigit()]
-    return sorted(keys, key=lambda k: int(k[5:]))
-
-
 def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig, progress: bool = True,
                     **replay_kwargs: Any) -> dict[str, Any]:
     """Replay every demo of ``src`` in ``env`` and write the kept ones to ``dst``; returns a report.
@@ -139,7 +135,7 @@ def regenerate_file(src: str | Path, dst: str | Path, env, cfg: RegenerateConfig
         if "data" not in fin:
             raise ValueError(f"{src}: missing top-level group 'data'; not a LIBERO demonstration file")
         data = fin["data"]
-        for key in tqdm(_demo_keys(data), desc=f"replay {src.name[:48]}", unit="demo", disable=not progress):
+        for key in tqdm(demo_keys(src, data), desc=f"replay {src.name[:48]}", unit="demo", disable=not progress):
             d = data[key]
             for name in ("actions", "states", "robot_states"):
                 if name not in d:
