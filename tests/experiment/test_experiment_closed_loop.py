@@ -304,3 +304,19 @@ def test_the_fifth_grid_differs_from_the_fourth_only_in_its_aggregated_data_and_
     for key in ("name", "docs_path"):
         assert v4.pop(key) != v5.pop(key)
     assert v4 == v5
+
+
+def test_the_sixth_grid_is_the_fifth_on_task_one():
+    """v6 (configs/experiment_libero_closed_loop_v6.yaml) is v5's recipe on task 1: its own aggregated data (v4's
+    task-1 DART demos and the takeover demos v4's task-1 policies drove), task 1, its own name and document; the
+    heads, seeds, budget, labels' key, trials and comparisons are v5's."""
+    from vla_lie_head.utils.config import to_dict
+
+    v5 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v5.yaml"))
+    v6 = to_dict(load_experiment_config(ROOT / "configs/experiment_libero_closed_loop_v6.yaml"))
+    assert (v5["closed_loop"].pop("data_dir"), v6["closed_loop"].pop("data_dir")) == (
+        "data/libero_scripted_dagger/aggregated", "data/libero_scripted_dagger_t1/aggregated")
+    assert (v5["closed_loop"].pop("tasks"), v6["closed_loop"].pop("tasks")) == ([0], [1])
+    for key in ("name", "docs_path"):
+        assert v5.pop(key) != v6.pop(key)
+    assert v5 == v6
