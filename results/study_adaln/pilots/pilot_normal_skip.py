@@ -16,19 +16,15 @@ represent any ``z_hat`` (the curvature, the shrunk posterior mean at high noise)
 use it. 6-D states have no normal directions: for them the pilot is the study's head, unchanged. Pilot-local: no
 study setting changes.
 """
-import json
 import sys
-import time
+from pathlib import Path
 
 import torch
 
-torch.set_num_threads(1)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pilot import main  # noqa: E402  (the pilots' one train-and-measure routine)
 from vla_lie_head.heads.projected_estimates import has_off_manifold_directions  # noqa: E402
 from vla_lie_head.heads.score import ScoreMatchingHead  # noqa: E402
-from vla_lie_head.study.config import load_study_config  # noqa: E402
-from vla_lie_head.study.evaluate import evaluate_policy, make_test_set  # noqa: E402
-from vla_lie_head.study.runner import effective_configs, head_settings  # noqa: E402
-from vla_lie_head.study.train import train_run  # noqa: E402
 
 
 def rotation_block(name: str, x: torch.Tensor) -> torch.Tensor:
@@ -75,14 +71,4 @@ def denoise_with_normal_skip(self, cond, x_t, t):  # noqa: ANN001, ANN201
 ScoreMatchingHead.denoise = denoise_with_normal_skip
 
 if __name__ == "__main__":
-    config, task_name, head, seed = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-    cfg = load_study_config(config, sys.argv[5:])
-    train, ev, _, _ = effective_configs(cfg, False)
-    task = cfg.task_configs.build(task_name)
-    t0 = time.perf_counter()
-    policy, curve = train_run(task, head, seed, train, head_settings(cfg, task_name))
-    m = evaluate_policy(policy, task, make_test_set(task, ev), ev, seed)
-    out = {k: round(m[k], 4) for k in ["energy_distance", "coverage", "mode_weight_error", "precision"]}
-    out["val_last"] = [round(c["val_energy"], 4) for c in curve[-5:]]
-    out["seconds"] = round(time.perf_counter() - t0, 1)
-    print(config, task_name, head, seed, "normal-skip", " ".join(sys.argv[5:]), json.dumps(out), flush=True)
+    main(sys.argv[1:], label="normal-skip")
