@@ -17,6 +17,8 @@ from vla_lie_head.study.train import train_run  # noqa: E402
 
 def main(argv: list[str], label: str = "") -> None:
     """Train and measure ``argv = [config, task, head, seed, key=value ...]``; ``label`` names a pilot variant."""
+    if len(argv) < 4 or not argv[3].isdigit():
+        sys.exit(f"usage: {sys.argv[0]} <config> <task> <head> <seed> [key=value ...] (got {argv})")
     config, task_name, head, seed = argv[0], argv[1], argv[2], int(argv[3])
     cfg = load_study_config(config, argv[4:])
     train, ev, _, _ = effective_configs(cfg, False)
