@@ -11,7 +11,8 @@ from vla_lie_head.geometry.registry import build_geometry
 from vla_lie_head.heads.schedules import build_schedule
 from vla_lie_head.heads.targets import target_to_state
 from vla_lie_head.study.floors import empirical_denoiser
-from vla_lie_head.study.mode_choice import chunk_decomposition, draw_trust_scenes, trust_weights
+from vla_lie_head.study.mode_choice import (chunk_decomposition, draw_trust_scenes, linear_floor_samples,
+                                            linear_posterior_denoiser, trust_weights)
 from vla_lie_head.study.task_delta import DeltaTask
 
 
@@ -78,3 +79,32 @@ def test_trust_of_the_exact_denoiser_and_of_a_copying_one(geometry_name):
     assert copying["w_state_rot"] == pytest.approx(1.0, abs=0.05)
     assert copying["w_state_trans"] == pytest.approx(1.0, abs=0.05)
     assert abs(copying["w_exact_rot"]) < 0.05 and abs(copying["w_exact_trans"]) < 0.05
+
+
+def test_linear_posterior_denoiser_is_the_gaussian_posterior_of_its_bank():
+    """Against a direct solve with the bank's own mean and covariance (float64), and a bank of one repeated point,
+    whose posterior mean is that point at every level (z_hat = (x_t - x0) / s)."""
+    sched = build_schedule("ve", 0.02, 1.0)
+    gen = torch.Generator().manual_seed(0)
+    bank = torch.randn(3, 50, 2, 4, generator=gen, dtype=torch.float64) * torch.tensor([0.1, 0.5, 1.0, 2.0])
+    den = linear_posterior_denoiser(bank, sched, repeats=2)
+    x = torch.randn(6, 2, 4, generator=gen, dtype=torch.float64)
+    t = torch.tensor([0.0, 0.3, 0.5, 0.7, 0.9, 1.0], dtype=torch.float64)
+    _, s = sched.coefficients(t)
+    for i in range(6):
+        flat = bank[i // 2].reshape(50, 8)
+        mu, cov = flat.mean(0), torch.cov(flat.T)
+        want = s[i] * torch.linalg.solve(cov + s[i] ** 2 * torch.eye(8, dtype=torch.float64), x[i].reshape(8) - mu)
+        torch.testing.assert_close(den(x, t)[i].reshape(8), want, rtol=1e-9, atol=1e-10)
+    point = torch.full((1, 10, 2, 4), 0.3, dtype=torch.float64)
+    z = linear_posterior_denoiser(point, sched, repeats=6)(x, t)
+    torch.testing.assert_close(z, (x - 0.3) / s[:, None, None], rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="VE"):
+        linear_posterior_denoiser(bank, build_schedule("vp", 0.02, 0.99), 1)
+
+
+def test_linear_floor_refuses_a_group_geometry():
+    task = DeltaTask()
+    with pytest.raises(ValueError, match="additively"):
+        linear_floor_samples(build_geometry("lie", rot_scale=task.rot_scale), build_schedule("ve", 0.02, 1.0),
+                             np.zeros((1, 4, 8, 7)), "delta", 2, num_steps=2, prior={}, grip=-1.0, seed=0)

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 
 from vla_lie_head.geometry.action_geometry import ActionGeometry
-from vla_lie_head.heads.schedules import NoiseSchedule
+from vla_lie_head.heads.samplers import sample
+from vla_lie_head.heads.schedules import NoiseSchedule, VESchedule
 from vla_lie_head.heads.targets import state_to_target, target_to_state
 
 from .floors import empirical_denoiser
@@ -125,3 +126,45 @@ def draw_trust_scenes(task: DeltaTask, n: int, bank: int, seed: int):
     rng = np.random.default_rng(seed)
     scenes = task.draw_scenes(n, rng)
     return scenes, torch.as_tensor(task.sample_truth(scenes, bank, rng), dtype=torch.float64)
+
+
+def linear_posterior_denoiser(bank: torch.Tensor, schedule: NoiseSchedule, repeats: int) -> Denoiser:
+    """The best denoiser that is *linear* in the state, per scene: ``E[x0 | x_t]`` for a Gaussian with each scene's
+    bank mean and covariance over the whole chunk (``H D`` numbers), ``x_t = x0 + s z`` (flat geometries only).
+
+    ``bank (N, M, H, D)``; ``(x_t (B, H, D), t (B,)) -> z_hat = s (Sigma + s^2 I)^-1 (x_t - mu)`` for
+    ``B = N * repeats`` (scene-major). A network that never learns to choose between a scene's modes can at best be
+    this: its samples' score is the *no-choice floor* beside the head's true one."""
+    if not isinstance(schedule, VESchedule):
+        raise ValueError("linear_posterior_denoiser: written for the VE schedule (x_t = x0 + s z)")
+    n, m, h, d = bank.shape
+    flat = bank.double().reshape(n, m, h * d)
+    mu = flat.mean(1)
+    centred = flat - mu[:, None]
+    lam, u = torch.linalg.eigh(centred.transpose(1, 2) @ centred / (m - 1))          # (N, HD), (N, HD, HD)
+    lam = lam.clamp_min(0.0)
+
+    def denoise(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        _, s = schedule.coefficients(t.double())
+        scene = torch.arange(x_t.shape[0]) // repeats
+        r = x_t.double().reshape(x_t.shape[0], h * d) - mu[scene]
+        c = (u[scene].transpose(1, 2) @ r[..., None])[..., 0] / (lam[scene] + s[:, None] ** 2)
+        return (s[:, None] * (u[scene] @ c[..., None])[..., 0]).reshape(x_t.shape).to(x_t.dtype)
+
+    return denoise
+
+
+def linear_floor_samples(geometry: ActionGeometry, schedule: NoiseSchedule, bank_actions: np.ndarray, target: str,
+                         m: int, *, num_steps: int, prior: dict[str, torch.Tensor], grip: float, seed: int
+                         ) -> np.ndarray:
+    """``m`` chunks per scene from the geometry's deterministic sampler with :func:`linear_posterior_denoiser` of
+    ``bank_actions (N, M, H, 7)`` -> (N, m, H, 7): :func:`.floors.floor_samples` with the no-choice denoiser."""
+    if geometry.is_lie_group:
+        raise ValueError(f"linear_floor_samples: {geometry.name} is not noised additively")
+    n, _, h, _ = bank_actions.shape
+    bank = target_to_state(geometry, torch.as_tensor(bank_actions, dtype=torch.float64), target)
+    x0, _ = sample(geometry, schedule, linear_posterior_denoiser(bank, schedule, m), (n * m, h, geometry.state_dim),
+                   num_steps=num_steps, eta=0.0, generator=torch.Generator().manual_seed(seed), dtype=torch.float64,
+                   **{k: v.double() for k, v in prior.items()})
+    pose = state_to_target(geometry, x0, target).numpy()
+    return np.concatenate([pose, np.full(pose.shape[:-1] + (1,), grip)], -1).reshape(n, m, h, 7)

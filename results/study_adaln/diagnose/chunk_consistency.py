@@ -3,6 +3,11 @@ of the offset is a shrinkage and from which sampler step on, and whether the hea
 follows the noisy state (`vla_lie_head/study/mode_choice.py` defines every number).
 
 python results/study_adaln/diagnose/chunk_consistency.py <config> <head> <seed> [--weights FILE] [key=value ...]
+python results/study_adaln/diagnose/chunk_consistency.py <config> <head> --no-choice-floor
+
+The second form trains nothing: the head's own sampler (seed 0's settings, as its floor) driven by the best denoiser
+linear in the state (`linear_posterior_denoiser`, 1024 truth samples per test scene), i.e. what a network that never
+learns to choose between delta's two modes can at best reach (flat geometries only).
 
 Trains the head on ``delta`` with the config's settings (``train_run``, the study's seed-``seed`` run; its weights
 saved to ``runs/diagnose/``) or loads ``--weights``, samples the study's test set with the deterministic sampler
@@ -23,9 +28,9 @@ from vla_lie_head.study.config import load_study_config  # noqa: E402
 from vla_lie_head.study.diagnose import trained_policy  # noqa: E402
 from vla_lie_head.study.evaluate import TEST_SEED, make_test_set, sample_metrics  # noqa: E402
 from vla_lie_head.study.hybrid import inference_levels  # noqa: E402
-from vla_lie_head.study.mode_choice import (chunk_decomposition, nearest_mode, slopes, state_twists,  # noqa: E402
-                                            trust_weights, twists)
-from vla_lie_head.study.runner import effective_configs, head_settings  # noqa: E402
+from vla_lie_head.study.mode_choice import (chunk_decomposition, linear_floor_samples, nearest_mode,  # noqa: E402
+                                            slopes, state_twists, trust_weights, twists)
+from vla_lie_head.study.runner import effective_configs, head_settings, untrained_policy  # noqa: E402
 from vla_lie_head.study.train import sample_chunks, train_run  # noqa: E402
 
 
@@ -54,7 +59,24 @@ def policy_for(argv: list[str]):
     return policy, task, ev, head, seed
 
 
+def no_choice_floor(config: str, head: str, bank: int = 1024) -> None:
+    cfg = load_study_config(config)
+    train, ev, seeds, _ = effective_configs(cfg, False)
+    task = cfg.task_configs.build("delta")
+    test = make_test_set(task, ev)
+    truth = task.sample_truth(test.scenes, bank, np.random.default_rng(TEST_SEED + 77))   # the floors' bank seed
+    sh = untrained_policy(cfg, train, seeds[0], task, head)[0].head
+    prior = {"prior_bank": sh.prior_bank} if sh.cfg.prior == "marginal" else {}
+    x = linear_floor_samples(sh.geometry, sh.schedule, truth, sh.cfg.target, ev.num_samples, prior=prior,
+                             num_steps=ev.num_inference_steps, grip=task.grip, seed=TEST_SEED)
+    met = sample_metrics(task, test, x)
+    print(json.dumps(_rounded({"head": head, "no_choice_floor": True, **{k: met[k] for k in (
+        "energy_distance", "coverage", "precision", "mode_weight_error")}})))
+
+
 def main(argv: list[str]) -> None:
+    if "--no-choice-floor" in argv:
+        return no_choice_floor(argv[0], argv[1])
     t0 = time.perf_counter()
     policy, task, ev, head, seed = policy_for(argv)
     test = make_test_set(task, ev)
