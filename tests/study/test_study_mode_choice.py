@@ -12,7 +12,7 @@ from vla_lie_head.heads.schedules import build_schedule
 from vla_lie_head.heads.targets import target_to_state
 from vla_lie_head.study.floors import empirical_denoiser
 from vla_lie_head.study.mode_choice import (chunk_decomposition, draw_trust_scenes, linear_floor_samples,
-                                            linear_posterior_denoiser, trust_weights)
+                                            linear_posterior_denoiser, part_agreement, trust_weights)
 from vla_lie_head.study.task_delta import DeltaTask
 
 
@@ -108,3 +108,22 @@ def test_linear_floor_refuses_a_group_geometry():
     with pytest.raises(ValueError, match="additively"):
         linear_floor_samples(build_geometry("lie", rot_scale=task.rot_scale), build_schedule("ve", 0.02, 1.0),
                              np.zeros((1, 4, 8, 7)), "delta", 2, num_steps=2, prior={}, grip=-1.0, seed=0)
+
+
+def test_part_agreement_tells_a_joint_choice_from_independent_ones():
+    """Rotation and translation from one mode: 1; the rotation of one mode with the translation of the other: 0; and
+    scenes whose modes share a part are left out (that part cannot tell the modes apart)."""
+    modes = np.zeros((4, 2, 6))
+    modes[:, 1] = [0.4, 0.0, 0.0, 0.8, 0.0, 0.0]       # both parts differ
+    modes[3, 1, 3:] = 0.0                               # scene 3: the modes share their translation
+    joint = np.stack([modes[:, 0], modes[:, 1]], 1)     # (N, M = 2, 6): each sample one whole mode
+    crossed = np.concatenate([modes[:, :, :3], modes[:, ::-1, 3:]], -1)   # rotation of one, translation of the other
+    assert part_agreement(joint, modes) == 1.0
+    assert part_agreement(crossed, modes) == 0.0
+    assert np.isnan(part_agreement(joint[3:], modes[3:]))
+    rand = _modes()
+    rand[:, 1, :3] = rand[:, 0, :3] + 0.5 * np.sign(rand[:, 0, :3] + 1e-9)   # both parts 0.5+ apart
+    rand[:, 1, 3:] = rand[:, 0, 3:] - 0.5 * np.sign(rand[:, 0, 3:] + 1e-9)
+    cross = np.concatenate([rand[:, :, :3], rand[:, ::-1, 3:]], -1)
+    out = chunk_decomposition(np.repeat(cross[:, :, None], 8, 2), rand)
+    assert out["part_agreement"] == 0.0 and out["step_agreement"] == 1.0   # steps agree: only the parts do not

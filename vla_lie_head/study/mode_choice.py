@@ -69,7 +69,7 @@ def chunk_decomposition(x: np.ndarray, modes: np.ndarray) -> dict[str, float]:
     of a step from its nearest mode; ``offset``: mean distance of a chunk's mean step from its nearest mode;
     ``scatter``: RMS distance of the steps from their chunk's mean step; ``along`` / ``across``: the offset's mean
     fraction of the way to the other mode and its RMS part off that line; ``slope_rot`` / ``slope_trans``: the
-    chunk's mean step regressed on its nearest mode (:func:`slopes`).
+    chunk's mean step regressed on its nearest mode (:func:`slopes`); ``part_agreement``: :func:`part_agreement`.
     """
     if modes.shape[1] != 2:
         raise ValueError(f"chunk_decomposition: expected two modes per scene, got {modes.shape[1]}")
@@ -83,10 +83,24 @@ def chunk_decomposition(x: np.ndarray, modes: np.ndarray) -> dict[str, float]:
     across = off - frac[..., None] * ab
     sl = slopes(mean_step.reshape(-1, 6), a.reshape(-1, 6))
     return {"step_agreement": float((nearest == nearest[..., :1]).all(-1).mean()),
+            "part_agreement": part_agreement(mean_step, modes),
             "step_precision": float(d_step.min(2).mean()), "offset": float(np.linalg.norm(off, axis=-1).mean()),
             "scatter": float(np.sqrt(((x - mean_step[:, :, None]) ** 2).sum(-1).mean())),
             "along": float(frac.mean()), "across": float(np.sqrt((across**2).sum(-1).mean())),
             "slope_rot": sl["slope_rot"], "slope_trans": sl["slope_trans"]}
+
+
+def part_agreement(mean_step: np.ndarray, modes: np.ndarray, min_part_separation: float = 0.2) -> float:
+    """Fraction of chunks whose rotation and translation are nearest the *same* mode (one joint choice; 0.5: the
+    two parts choose independently), over the scenes whose modes differ by ``min_part_separation`` in both parts
+    (elsewhere one part cannot tell the modes apart). ``mean_step (N, M, 6)``, ``modes (N, 2, 6)``; NaN if none."""
+    def nearest(part: slice) -> np.ndarray:
+        return np.linalg.norm(mean_step[:, :, None, part] - modes[:, None, :, part], axis=-1).argmin(-1)
+
+    sep = [np.linalg.norm(modes[:, 0, p] - modes[:, 1, p], axis=-1) for p in (slice(0, 3), slice(3, 6))]
+    both = (sep[0] > min_part_separation) & (sep[1] > min_part_separation)
+    same = nearest(slice(0, 3)) == nearest(slice(3, 6))
+    return float(same[both].mean()) if both.any() else float("nan")
 
 
 def trust_weights(denoiser_for: Callable[[np.ndarray], Denoiser], geometry: ActionGeometry, schedule: NoiseSchedule,
