@@ -56,8 +56,9 @@ def slopes(x: np.ndarray, a: np.ndarray) -> dict[str, float]:
             "err_rot": float(np.sqrt(e[:, :3].sum(-1).mean())), "err_trans": float(np.sqrt(e[:, 3:].sum(-1).mean()))}
 
 
-def nearest_mode(x: np.ndarray, modes: np.ndarray) -> np.ndarray:
-    """For chunks' mean steps ``x (N, M, 6)`` and ``modes (N, K, 6)``: each one's nearest mode's twist ``(N, M, 6)``."""
+def nearest_mode(x: np.ndarray, modes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For chunks' mean steps ``x (N, M, 6)`` and ``modes (N, K, 6)``: each one's nearest mode's twist
+    ``(N, M, 6)`` and its index ``(N, M)``."""
     near = np.linalg.norm(x[:, :, None] - modes[:, None], axis=-1).argmin(-1)
     return modes[np.arange(len(modes))[:, None], near], near
 

@@ -35,7 +35,8 @@ from vla_lie_head.study.train import sample_chunks, train_run  # noqa: E402
 
 
 def _rounded(d: dict) -> dict:
-    return {k: (round(v, 4) if isinstance(v, float) else _rounded(v) if isinstance(v, dict) else v) for k, v in d.items()}
+    return {k: (round(v, 4) if isinstance(v, float) else _rounded(v) if isinstance(v, dict) else v)
+            for k, v in d.items()}
 
 
 def policy_for(argv: list[str]):
