@@ -30,6 +30,7 @@ from vla_lie_head.heads.samplers import sample
 from vla_lie_head.heads.schedules import NoiseSchedule, VESchedule
 from vla_lie_head.heads.targets import state_to_target, target_to_state
 
+from .diagnose import sigma_range
 from .floors import empirical_denoiser
 from .task_delta import DeltaTask
 
@@ -117,7 +118,7 @@ def trust_weights(denoiser_for: Callable[[np.ndarray], Denoiser], geometry: Acti
     states = target_to_state(geometry, truth, "delta")
     exact = empirical_denoiser(geometry, schedule, states, 1)
     other = states[np.roll(np.arange(n), 1), 0]
-    s_min, s_max = (float(v) for v in schedule.coefficients(torch.tensor([0.0, 1.0], dtype=torch.float64))[1])
+    s_min, s_max = sigma_range(schedule)
     gen = torch.Generator().manual_seed(seed)
     o = state_twists(geometry, other, task.rot_scale).reshape(-1, 6)
     rows = []
